@@ -1,0 +1,140 @@
+"""UAVEnvConfig: every parameter of the design table, frozen and validated."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from uav_torchrl.physics.link import BEAMFORMERS
+from uav_torchrl.world.floorplan import available_floorplans, _resolve
+
+OBSERVATIONS = ("rss", "map")
+REWARDS = ("paper", "sinr_db", "log_rate", "coverage")
+HISTORY_SLOTS = 4  # the paper's input has 4 channels: the last 4 slots
+
+
+@dataclass(frozen=True)
+class UAVEnvConfig:
+    """Parameters of the UAV / massive-MIMO hall. Units are in the names; defaults are the paper preset.
+
+    reward: "paper" (alpha * SINR if SINR > threshold else -1, exactly the paper's formula),
+    "sinr_db" (alpha * SINR in dB, else -1), "log_rate" (log2(1 + SINR), else -1) or "coverage"
+    (-1 without a link, plus coverage_weight * the zones this UAV alone covers / the zones of one
+    coverage disk).
+    """
+
+    num_uavs: int = 32
+    num_antennas: int = 128
+    num_bs: int = 2
+    area_m: float = 500.0
+    grid_size: int = 32
+    floorplan: str = "paper_hall"
+    uav_altitude_m: float = 20.0
+    bs_height_m: float = 10.0
+    carrier_hz: float = 2.4e9
+    bandwidth_hz: float = 20e6
+    noise_figure_db: float = 9.0
+    tx_power_w: float = 20.0
+    pathloss_exponent: float = 3.8
+    rician_k_db: float = 6.0
+    num_subpaths: int = 8
+    angular_spread_deg: float = 10.0
+    beamformer: str = "mrt"
+    sinr_threshold_db: float = 0.0
+    decision_interval_s: float = 1.0
+    speed_kmh: float = 10.0
+    num_actions: int = 5
+    episode_steps: int = 200
+    coverage_range_m: float = 3 * 500.0 / 32
+    observation: str = "rss"
+    reward: str = "paper"
+    reward_alpha: float = 1.0
+    coverage_weight: float = 1.0
+    start_jitter_m: float = 5.0
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> "UAVEnvConfig":
+        """The paper's setting (design section 2), with optional field overrides."""
+        return cls().replace(**overrides)
+
+    def replace(self, **overrides: Any) -> "UAVEnvConfig":
+        """A validated copy with some fields changed; unknown names raise ValueError."""
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(overrides) - names)
+        if unknown:
+            raise ValueError(f"unknown UAVEnvConfig field(s) {unknown}; allowed: {sorted(names)}")
+        return dataclasses.replace(self, **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    # derived quantities
+    @property
+    def step_length_m(self) -> float:
+        """Length of one move: speed * decision interval."""
+        return self.speed_kmh / 3.6 * self.decision_interval_s
+
+    @property
+    def zone_m(self) -> float:
+        return self.area_m / self.grid_size
+
+    @property
+    def num_zones(self) -> int:
+        return self.grid_size**2
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+def _fail(field: str, value: Any, allowed: str) -> None:
+    raise ValueError(f"UAVEnvConfig.{field}={value!r}: {allowed}")
+
+
+def _validate(c: UAVEnvConfig) -> None:
+    ints = {
+        "num_uavs": 1, "num_antennas": 1, "num_bs": 1, "grid_size": 1, "num_subpaths": 1, "episode_steps": 1,
+    }
+    for name, low in ints.items():
+        value = getattr(c, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < low:
+            _fail(name, value, f"must be an integer >= {low}")
+    for name in dataclasses.fields(c):
+        value = getattr(c, name.name)
+        if name.type == "float" and (
+            not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value)
+        ):
+            _fail(name.name, value, "must be a finite number")
+    positive = (
+        "area_m", "uav_altitude_m", "carrier_hz", "bandwidth_hz", "tx_power_w", "pathloss_exponent",
+        "decision_interval_s", "coverage_range_m", "reward_alpha",
+    )
+    for name in positive:
+        if not getattr(c, name) > 0:
+            _fail(name, getattr(c, name), "must be > 0")
+    for name in ("speed_kmh", "angular_spread_deg", "bs_height_m", "coverage_weight", "start_jitter_m"):
+        if getattr(c, name) < 0:
+            _fail(name, getattr(c, name), "must be >= 0")
+    if c.num_bs > 2:
+        _fail("num_bs", c.num_bs, "allowed values are 1 or 2 (base stations at (0, 0) and (area_m, area_m))")
+    if c.uav_altitude_m == c.bs_height_m:
+        _fail("uav_altitude_m", c.uav_altitude_m, "must differ from bs_height_m (the 3-D distance would be 0)")
+    if c.start_jitter_m > 0.25 * c.area_m:
+        _fail("start_jitter_m", c.start_jitter_m, f"must be <= area_m / 4 = {0.25 * c.area_m}")
+    if c.beamformer not in BEAMFORMERS:
+        _fail("beamformer", c.beamformer, f"allowed values are {BEAMFORMERS}")
+    if c.beamformer in ("zf", "rzf") and c.num_uavs > c.num_antennas:
+        _fail("beamformer", c.beamformer, f"zero-forcing needs num_uavs ({c.num_uavs}) <= num_antennas ({c.num_antennas})")
+    if c.num_actions not in (5, 9):
+        _fail("num_actions", c.num_actions, "allowed values are 5 (hover, N, E, S, W) or 9 (+ diagonals)")
+    if c.observation not in OBSERVATIONS:
+        _fail("observation", c.observation, f"allowed values are {OBSERVATIONS}")
+    if c.reward not in REWARDS:
+        _fail("reward", c.reward, f"allowed values are {REWARDS}")
+    if not isinstance(c.floorplan, str):
+        _fail("floorplan", c.floorplan, f"must be one of {available_floorplans()} or a path to a .yaml file")
+    try:
+        _resolve(c.floorplan)
+    except ValueError as exc:
+        raise ValueError(f"UAVEnvConfig.{exc}") from None

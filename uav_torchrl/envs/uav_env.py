@@ -1,0 +1,309 @@
+"""UAVNavigationEnv: a batched TorchRL EnvBase over the pure physics and world functions.
+
+B scenarios (``batch_size=[num_envs]``) of K UAVs each are simulated at once as tensors; no
+Python loop runs over UAVs or scenarios. The layout follows TorchRL's multi-agent envs: per-UAV
+entries live under ``"agents"`` with batch size [B, K], team entries at the root.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from uav_torchrl import physics
+from uav_torchrl.envs.config import HISTORY_SLOTS, UAVEnvConfig
+from uav_torchrl.world import (
+    action_directions,
+    coverage_table,
+    covered_zones,
+    jain_fairness,
+    load_floorplan,
+    move_uavs,
+    rasterise_walls,
+    zone_of,
+)
+
+AGENT_FEATURES = 4  # per-UAV inputs: x / area, y / area, scaled RSS, link ok
+
+
+def scale_rss(rss_dbm: torch.Tensor) -> torch.Tensor:
+    """Clip to the paper's bounds [-120, -40] dBm and map to [0, 1]."""
+    low, high = physics.RSS_LOW_DBM, physics.RSS_HIGH_DBM
+    return (rss_dbm.clamp(low, high) - low) / (high - low)
+
+
+class UAVNavigationEnv(EnvBase):
+    """K UAVs served by massive-MIMO base stations in a walled hall, B scenarios at once.
+
+    ``UAVNavigationEnv(config=None, *, num_envs=1, device="cpu", seed=None, **overrides)``: the
+    config defaults to ``UAVEnvConfig.paper()``; keyword overrides replace its fields.
+    Action: ``("agents", "action")`` long [B, K] in [0, num_actions). See README for every key.
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        config: UAVEnvConfig | None = None,
+        *,
+        num_envs: int = 1,
+        device: torch.device | str = "cpu",
+        seed: int | None = None,
+        **overrides: Any,
+    ) -> None:
+        if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ValueError(f"num_envs={num_envs!r}: must be an integer >= 1")
+        config = (config or UAVEnvConfig.paper()).replace(**overrides)
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.config = config
+        self.num_envs = num_envs
+        self._generator = torch.Generator(device=self.device)
+        c, dev = config, self.device
+
+        floorplan = load_floorplan(c.floorplan, c.area_m)
+        self.walls_m = floorplan.walls_m.to(dev)
+        self.wall_map = rasterise_walls(floorplan.walls_m, c.area_m, c.grid_size).to(dev)
+        self.coverage = coverage_table(floorplan.walls_m, c.area_m, c.grid_size, c.coverage_range_m).to(dev)
+        self.directions = action_directions(c.num_actions).to(dev)
+        corners = torch.tensor([[0.0, 0.0], [c.area_m, c.area_m]])[: c.num_bs]
+        self.bs_xy_m = corners.to(dev)
+        self.broadside_rad = torch.tensor([math.pi / 4, -3 * math.pi / 4])[: c.num_bs].to(dev)
+        self.noise_w = physics.noise_power_w(c.bandwidth_hz, c.noise_figure_db)
+        self.sinr_threshold = 10.0 ** (c.sinr_threshold_db / 10.0)
+        self.zones_per_disk = math.pi * c.coverage_range_m**2 / c.zone_m**2
+        home = torch.zeros(c.num_uavs, dtype=torch.long)
+        if c.num_bs == 2:
+            home[c.num_uavs // 2 :] = 1
+        self.home_bs = home.to(dev)
+        self._make_specs()
+        self._state: dict[str, torch.Tensor] = {}
+        self._obs: TensorDictBase | None = None
+        self.set_seed(int(torch.randint(0, 2**62, ()).item()) if seed is None else seed)
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        c, B, K, dev = self.config, self.num_envs, self.config.num_uavs, self.device
+        h = K if c.observation == "rss" else c.grid_size
+        obs_shape = (B, HISTORY_SLOTS, h, h)
+        unit = lambda *shape: Bounded(0.0, 1.0, shape=shape, device=dev)  # noqa: E731
+        flag = lambda *shape: Categorical(2, shape=shape, dtype=torch.bool, device=dev)  # noqa: E731
+        self.observation_spec = Composite(
+            observation=unit(*obs_shape),
+            state=unit(B, AGENT_FEATURES * K),
+            coverage=unit(B, 1),
+            coverage_score=unit(B, 1),
+            fairness=unit(B, 1),
+            agents=Composite(
+                observation=unit(B, K, AGENT_FEATURES),
+                sinr_db=Unbounded(shape=(B, K), device=dev),
+                rss_dbm=Unbounded(shape=(B, K), device=dev),
+                position_m=Bounded(0.0, c.area_m, shape=(B, K, 2), device=dev),
+                crashed=flag(B, K),
+                distance_m=Unbounded(shape=(B, K), device=dev),
+                shape=(B, K),
+                device=dev,
+            ),
+            shape=(B,),
+            device=dev,
+        )
+        self.action_spec = Composite(
+            agents=Composite(
+                action=Categorical(c.num_actions, shape=(B, K), dtype=torch.long, device=dev), shape=(B, K), device=dev
+            ),
+            shape=(B,),
+            device=dev,
+        )
+        self.reward_spec = Composite(
+            reward=Unbounded(shape=(B, 1), device=dev),
+            agents=Composite(reward=Unbounded(shape=(B, K, 1), device=dev), shape=(B, K), device=dev),
+            shape=(B,),
+            device=dev,
+        )
+        self.done_spec = Composite(
+            done=flag(B, 1),
+            terminated=flag(B, 1),
+            truncated=flag(B, 1),
+            agents=Composite(
+                done=flag(B, K, 1), terminated=flag(B, K, 1), truncated=flag(B, K, 1), shape=(B, K), device=dev
+            ),
+            shape=(B,),
+            device=dev,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self._generator.manual_seed(int(seed) % 2**63)
+
+    # ---------------------------------------------------------------- physics
+    def links(self, position_m: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One slot of the radio physics at positions [B, K, 2]: fresh fading, association, precoding.
+
+        Returns received_w [B, K, K] (R[k, j] = p_j |h_{b(j),k}^H w_j|^2), sinr [B, K], rss_dbm [B, K].
+        """
+        c = self.config
+        distance_m, angle_rad = physics.bs_geometry(
+            position_m, self.bs_xy_m, self.broadside_rad, c.uav_altitude_m, c.bs_height_m
+        )
+        gain = physics.large_scale_gain(distance_m, c.carrier_hz, c.pathloss_exponent)  # [B, NB, K]
+        serving = physics.association(gain)
+        power_w = physics.power_allocation_w(serving, c.num_bs, c.tx_power_w)
+        h = physics.rician_channel(
+            gain, angle_rad, c.num_antennas, c.rician_k_db, c.num_subpaths, math.radians(c.angular_spread_deg),
+            self._generator,
+        )
+        gram = physics.gram_matrices(h)
+        alpha = (self.noise_w / power_w).unsqueeze(-2) if c.beamformer == "rzf" else 0.0
+        precoded = physics.precoded_gains(gram, serving, c.beamformer, alpha)
+        received_w = physics.received_power_matrix_w(precoded, serving, power_w)
+        sinr, signal_w, _ = physics.sinr(received_w, self.noise_w)
+        return {"received_w": received_w, "sinr": sinr, "rss_dbm": physics.w_to_dbm(signal_w)}
+
+    def _start_positions(self) -> torch.Tensor:
+        """Above the home BS, jittered up to start_jitter_m into the hall: [B, K, 2]."""
+        c, B, K = self.config, self.num_envs, self.config.num_uavs
+        u = torch.rand((B, K, 2), generator=self._generator, device=self.device)
+        radius = c.start_jitter_m * torch.sqrt(u[..., 0])
+        angle = u[..., 1] * (math.pi / 2)
+        offset = torch.stack([radius * torch.cos(angle), radius * torch.sin(angle)], -1)
+        inward = torch.where(self.home_bs == 0, 1.0, -1.0)[:, None]  # [K, 1]
+        return self.bs_xy_m[self.home_bs] + offset * inward
+
+    def _observe(self, position_m: torch.Tensor, link: dict, covered: torch.Tensor, history: torch.Tensor | None):
+        """Observation tensors for the current slot (one per scenario, not per UAV)."""
+        c, B, K = self.config, self.num_envs, self.config.num_uavs
+        rss_scaled = scale_rss(link["rss_dbm"])
+        link_ok = (link["sinr"] >= self.sinr_threshold).to(position_m.dtype)
+        agent_obs = torch.stack(
+            [position_m[..., 0] / c.area_m, position_m[..., 1] / c.area_m, rss_scaled, link_ok], dim=-1
+        )
+        if c.observation == "rss":
+            frame = scale_rss(physics.w_to_dbm(link["received_w"]))[:, None]  # [B, 1, K, K]
+            obs = frame.expand(B, HISTORY_SLOTS, K, K) if history is None else torch.cat([history[:, 1:], frame], 1)
+        else:
+            col, row = zone_of(position_m, c.zone_m, c.grid_size)
+            zone = row * c.grid_size + col  # [B, K]
+            occupancy = torch.zeros(B, c.num_zones, device=self.device).scatter_(1, zone, 1.0)
+            rss_map = torch.zeros(B, c.num_zones, device=self.device).scatter_reduce_(1, zone, rss_scaled, "amax")
+            walls = self.wall_map.reshape(1, -1).expand(B, -1)
+            obs = torch.stack([walls, occupancy, rss_map, covered.to(walls.dtype)], 1)
+            obs = obs.reshape(B, HISTORY_SLOTS, c.grid_size, c.grid_size)
+        state = agent_obs.transpose(1, 2).reshape(B, -1)  # [x..., y..., rss..., link...]
+        return obs, agent_obs, state
+
+    # ------------------------------------------------------------- EnvBase API
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        c, B, K, dev = self.config, self.num_envs, self.config.num_uavs, self.device
+        mask = None
+        if tensordict is not None:
+            r = tensordict.get("_reset", None)
+            if r is None and ("agents", "_reset") in tensordict.keys(True):
+                r = tensordict.get(("agents", "_reset")).any(-2)
+            mask = None if r is None else r.reshape(B)
+        position_m = self._start_positions()
+        link = self.links(position_m)
+        covered = torch.zeros(B, c.num_zones, dtype=torch.bool, device=dev)
+        obs, agent_obs, state = self._observe(position_m, link, covered, None)
+        fresh = {
+            "position_m": position_m,
+            "distance_m": torch.zeros(B, K, device=dev),
+            "steps": torch.zeros(B, device=dev),
+            "covered_count": torch.zeros(B, c.num_zones, device=dev),
+        }
+        out = self._build(obs, agent_obs, state, link, position_m, fresh["distance_m"],
+                          torch.zeros(B, K, dtype=torch.bool, device=dev), covered, fresh["covered_count"], fresh["steps"])
+        if mask is None or self._obs is None or bool(mask.all()):
+            self._state, self._obs = fresh, out
+        else:
+            for key, value in fresh.items():
+                m = mask.reshape(B, *([1] * (value.dim() - 1)))
+                self._state[key] = torch.where(m, value, self._state[key])
+            self._obs = torch.where(mask, out, self._obs)
+        return self._obs.clone()
+
+    def _build(self, obs, agent_obs, state, link, position_m, distance_m, crashed, covered, covered_count, steps):
+        """The observation part of the output TensorDict."""
+        c, B, K = self.config, self.num_envs, self.config.num_uavs
+        score = covered_count / steps.clamp_min(1.0)[:, None]  # r_m = F_m / t so far
+        return TensorDict(
+            {
+                "observation": obs,
+                "state": state,
+                "coverage": covered.float().mean(-1, keepdim=True),
+                "coverage_score": score.mean(-1, keepdim=True),
+                "fairness": jain_fairness(score)[:, None],
+                "agents": TensorDict(
+                    {
+                        "observation": agent_obs,
+                        "sinr_db": 10.0 * torch.log10(link["sinr"]),
+                        "rss_dbm": link["rss_dbm"],
+                        "position_m": position_m,
+                        "crashed": crashed,
+                        "distance_m": distance_m,
+                    },
+                    batch_size=(B, K),
+                    device=self.device,
+                ),
+            },
+            batch_size=(B,),
+            device=self.device,
+        )
+
+    def _check_action(self, action: torch.Tensor) -> None:
+        c = self.config
+        if action.dtype.is_floating_point or action.dtype == torch.bool or action.is_complex():
+            raise ValueError(f"('agents', 'action') has dtype {action.dtype}: must be an integer tensor")
+        if action.shape != (self.num_envs, c.num_uavs):
+            raise ValueError(f"('agents', 'action') has shape {tuple(action.shape)}: expected {(self.num_envs, c.num_uavs)}")
+        if bool(((action < 0) | (action >= c.num_actions)).any()):
+            bad = action[(action < 0) | (action >= c.num_actions)][0].item()
+            raise ValueError(f"('agents', 'action') holds {bad}: actions must lie in [0, {c.num_actions})")
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        c, s = self.config, self._state
+        action = tensordict.get(("agents", "action"))
+        self._check_action(action)
+        position_m, crashed, flown_m = move_uavs(
+            s["position_m"], action.long(), self.directions, c.step_length_m, self.walls_m, c.area_m
+        )
+        link = self.links(position_m)
+        link_ok = link["sinr"] >= self.sinr_threshold
+        covered, unique = covered_zones(position_m, link_ok, self.coverage)
+        s["position_m"] = position_m
+        s["distance_m"] = s["distance_m"] + flown_m
+        s["steps"] = s["steps"] + 1.0
+        s["covered_count"] = s["covered_count"] + covered
+        history = self._obs.get("observation") if c.observation == "rss" else None
+        obs, agent_obs, state = self._observe(position_m, link, covered, history)
+        out = self._build(obs, agent_obs, state, link, position_m, s["distance_m"], crashed, covered,
+                          s["covered_count"], s["steps"])
+        self._obs = out
+        reward = self._reward(link["sinr"], unique)  # [B, K]
+        truncated = (s["steps"] >= c.episode_steps)[:, None]  # [B, 1]
+        done_agents = truncated[:, None, :].expand(-1, c.num_uavs, 1)
+        out = out.clone(False)
+        out.set("reward", reward.sum(-1, keepdim=True))
+        out.set(("agents", "reward"), reward[..., None])
+        false = torch.zeros_like(truncated)
+        for key, value in (("done", truncated), ("terminated", false), ("truncated", truncated)):
+            out.set(key, value)
+            out.set(("agents", key), value[:, None, :].expand_as(done_agents).clone())
+        return out
+
+    def _reward(self, sinr: torch.Tensor, unique_zones: torch.Tensor) -> torch.Tensor:
+        """Per-UAV reward [B, K] for the configured mode (see UAVEnvConfig)."""
+        c = self.config
+        if c.reward == "paper":
+            value = c.reward_alpha * sinr
+        elif c.reward == "sinr_db":
+            value = c.reward_alpha * 10.0 * torch.log10(sinr)
+        elif c.reward == "log_rate":
+            value = torch.log2(1.0 + sinr)
+        else:  # coverage
+            value = c.coverage_weight * unique_zones / self.zones_per_disk
+        above = sinr > self.sinr_threshold
+        return torch.where(above, value, torch.full_like(value, -1.0))

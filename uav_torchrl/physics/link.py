@@ -1,0 +1,86 @@
+"""Precoders, received-power matrix, SINR and RSS (paper eq. 4 plus inter-cell terms).
+
+All precoders are unit norm with perfect CSI. Each is expressed through the per-BS Gram matrix
+G[b, k, j] = h_{b,k}^H h_{b,j}, so no precoding vector is ever materialised:
+the received-power matrix only needs Y[b, k, j] = h_{b,k}^H w_j.
+"""
+
+from __future__ import annotations
+
+import torch
+
+RSS_LOW_DBM = -120.0
+RSS_HIGH_DBM = -40.0
+BEAMFORMERS = ("mrt", "zf", "rzf")
+
+
+def w_to_dbm(power_w: torch.Tensor) -> torch.Tensor:
+    return 10.0 * torch.log10(power_w) + 30.0
+
+
+def dbm_to_w(power_dbm: torch.Tensor) -> torch.Tensor:
+    return torch.pow(10.0, (power_dbm - 30.0) / 10.0)
+
+
+def gram_matrices(h: torch.Tensor) -> torch.Tensor:
+    """G[..., b, k, j] = h_{b,k}^H h_{b,j}: complex [..., NB, K, Nt] -> [..., NB, K, K]."""
+    return h.conj() @ h.transpose(-1, -2)
+
+
+def power_allocation_w(serving: torch.Tensor, num_bs: int, tx_power_w: float) -> torch.Tensor:
+    """Each BS splits tx_power_w equally over the UAVs it serves: serving [..., K] -> p_w [..., K]."""
+    served = torch.nn.functional.one_hot(serving, num_bs).sum(-2)  # [..., NB]
+    return tx_power_w / torch.gather(served, -1, serving).to(torch.get_default_dtype())
+
+
+def precoded_gains(
+    gram: torch.Tensor, serving: torch.Tensor, beamformer: str, regularisation: torch.Tensor | float = 0.0
+) -> torch.Tensor:
+    """Y[..., b, k, j] = h_{b,k}^H w_j with w_j the unit-norm precoder BS b would use for UAV j.
+
+    gram: [..., NB, K, K]; serving: [..., K]. Only b = serving[j] is physical; other entries are 0
+    for ZF/RZF and harmless for MRT. MRT: w_j = h_{b,j} / |h_{b,j}|. ZF / RZF over the UAVs that
+    BS b serves, S_b: W = A^H (A A^H + alpha I)^-1 with A the rows h_{b,k}^H, k in S_b, then each
+    column normalised; ZF is alpha = 0. ``regularisation`` (alpha) broadcasts against [..., NB, K].
+    """
+    if beamformer == "mrt":
+        diag = torch.diagonal(gram, dim1=-2, dim2=-1).real  # |h_{b,j}|^2, [..., NB, K]
+        return gram * torch.rsqrt(diag.clamp_min(torch.finfo(diag.dtype).tiny)).unsqueeze(-2)
+    if beamformer not in ("zf", "rzf"):
+        raise ValueError(f"beamformer={beamformer!r}: allowed values are {BEAMFORMERS}")
+    num_bs = gram.shape[-3]
+    bs_index = torch.arange(num_bs, device=gram.device)
+    member = (serving.unsqueeze(-2) == bs_index[:, None]).to(gram.real.dtype)  # [..., NB, K]
+    pair = member.unsqueeze(-1) * member.unsqueeze(-2)  # [..., NB, K, K]
+    # Gram restricted to S_b, with identity rows/columns elsewhere so the solve stays batched.
+    restricted = gram * pair + torch.diag_embed((1.0 - member) + member * regularisation)
+    q = torch.linalg.inv(restricted) * pair  # (G_SS + alpha I)^-1 embedded, zero outside S_b x S_b
+    y = gram @ q  # [..., NB, K, K]: h_{b,k}^H (unnormalised w_j)
+    norm_sq = (q.conj() * y).sum(-2).real  # |w_j|^2 = (Q^H G Q)_jj
+    return y * torch.rsqrt(norm_sq.clamp_min(torch.finfo(norm_sq.dtype).tiny)).unsqueeze(-2) * member.unsqueeze(-2)
+
+
+def received_power_matrix_w(precoded: torch.Tensor, serving: torch.Tensor, power_w: torch.Tensor) -> torch.Tensor:
+    """R[..., k, j] = p_j |h_{b(j),k}^H w_j|^2 in watts: what UAV k receives of beam j.
+
+    precoded: [..., NB, K, K] (from ``precoded_gains``); serving, power_w: [..., K].
+    """
+    gain_sq = precoded.real.square() + precoded.imag.square()  # [..., NB, K, K]
+    index = serving.unsqueeze(-2).unsqueeze(-3).expand(*gain_sq.shape[:-3], 1, *gain_sq.shape[-2:])
+    return torch.gather(gain_sq, -3, index).squeeze(-3) * power_w.unsqueeze(-2)
+
+
+def sinr(received_w: torch.Tensor, noise_w: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """SINR of every UAV from R [..., K, K]: returns (sinr, signal_w, interference_w), each [..., K].
+
+    signal = R[k, k]; interference = sum_{j != k} R[k, j] (intra- and inter-cell beams).
+    """
+    signal_w = torch.diagonal(received_w, dim1=-2, dim2=-1)
+    off_diagonal = 1.0 - torch.eye(received_w.shape[-1], device=received_w.device, dtype=received_w.dtype)
+    interference_w = (received_w * off_diagonal).sum(-1)
+    return signal_w / (interference_w + noise_w), signal_w, interference_w
+
+
+def rss_bucket(rss_dbm: torch.Tensor) -> torch.Tensor:
+    """The paper's three RSS states: 0 if < -120 dBm, 1 if in [-120, -40) dBm, 2 if >= -40 dBm."""
+    return (rss_dbm >= RSS_LOW_DBM).long() + (rss_dbm >= RSS_HIGH_DBM).long()

@@ -1,0 +1,106 @@
+"""Zones and coverage metrics (design section 4, paper eq. 15).
+
+Zone m is covered at a slot iff some UAV with a working link (SINR >= threshold) is within
+horizontal distance R_c of the zone centre and no wall cuts the line between them. Zones are
+indexed m = row * G + column, row the y zone and column the x zone. Visibility is precomputed once
+per floor plan from the centre of the UAV's own zone (exact when walls run along zone borders,
+as in the built-in plans), and only the zones in a window of radius R_c around each UAV are
+examined, so a step costs B * K * window, not B * K * M.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from uav_torchrl.world.motion import crosses_walls
+
+
+@dataclass(frozen=True)
+class CoverageTable:
+    """Static, per-floor-plan data. offsets [O, 2] (d_column, d_row) in zones; visible [M, O] bool."""
+
+    grid_size: int
+    zone_m: float
+    coverage_range_m: float
+    offsets: torch.Tensor
+    visible: torch.Tensor
+
+    def to(self, device: torch.device | str) -> "CoverageTable":
+        return CoverageTable(self.grid_size, self.zone_m, self.coverage_range_m, self.offsets.to(device), self.visible.to(device))
+
+
+def zone_centres_m(area_m: float, grid_size: int) -> torch.Tensor:
+    """Centres of the M = G^2 zones, [M, 2] (x, y) in metres, in zone-index order."""
+    zone_m = area_m / grid_size
+    c = (torch.arange(grid_size, dtype=torch.float32) + 0.5) * zone_m
+    row, col = torch.meshgrid(c, c, indexing="ij")
+    return torch.stack([col.reshape(-1), row.reshape(-1)], dim=-1)
+
+
+def zone_of(position_m: torch.Tensor, zone_m: float, grid_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(column, row) of the zone holding each position [..., 2]: two long tensors [...]."""
+    cell = (position_m / zone_m).floor().long().clamp(0, grid_size - 1)
+    return cell[..., 0], cell[..., 1]
+
+
+def coverage_table(walls_m: torch.Tensor, area_m: float, grid_size: int, coverage_range_m: float) -> CoverageTable:
+    """Precompute the window offsets that can fall within R_c and their wall visibility."""
+    zone_m = area_m / grid_size
+    radius = min(grid_size - 1, int(math.ceil(coverage_range_m / zone_m + 0.5)))
+    d = torch.arange(-radius, radius + 1)
+    dy, dx = torch.meshgrid(d, d, indexing="ij")
+    offsets = torch.stack([dx.reshape(-1), dy.reshape(-1)], dim=-1)
+    # keep offsets whose zone centre can be within R_c of some point of the UAV's own zone
+    gap = (offsets.abs().float() - 0.5).clamp_min(0.0) * zone_m
+    offsets = offsets[(gap * gap).sum(-1) <= coverage_range_m**2]
+    centres = zone_centres_m(area_m, grid_size)  # [M, 2]
+    col, row = zone_of(centres, zone_m, grid_size)
+    tcol, trow = col[:, None] + offsets[:, 0], row[:, None] + offsets[:, 1]  # [M, O]
+    inside = (tcol >= 0) & (tcol < grid_size) & (trow >= 0) & (trow < grid_size)
+    target = (torch.stack([tcol, trow], -1).float() + 0.5) * zone_m
+    blocked = crosses_walls(centres[:, None, :].expand_as(target), target, walls_m)
+    return CoverageTable(grid_size, zone_m, float(coverage_range_m), offsets, inside & ~blocked)
+
+
+def covering_mask(position_m: torch.Tensor, link_ok: torch.Tensor, table: CoverageTable) -> tuple[torch.Tensor, torch.Tensor]:
+    """Which window zone each UAV covers: position [..., K, 2], link_ok [..., K] bool.
+
+    Returns (covers [..., K, O] bool, zone [..., K, O] long, with M standing for 'outside the grid').
+    """
+    g = table.grid_size
+    col, row = zone_of(position_m, table.zone_m, g)  # [..., K]
+    tcol = col[..., None] + table.offsets[:, 0]
+    trow = row[..., None] + table.offsets[:, 1]
+    own = row * g + col
+    visible = table.visible[own]  # [..., K, O]
+    centre_x = (tcol.to(position_m.dtype) + 0.5) * table.zone_m
+    centre_y = (trow.to(position_m.dtype) + 0.5) * table.zone_m
+    dist_sq = (centre_x - position_m[..., 0:1]).square() + (centre_y - position_m[..., 1:2]).square()
+    covers = visible & (dist_sq <= table.coverage_range_m**2) & link_ok[..., None]
+    zone = torch.where(visible, trow * g + tcol, torch.full_like(tcol, g * g))
+    return covers, zone
+
+
+def covered_zones(position_m: torch.Tensor, link_ok: torch.Tensor, table: CoverageTable) -> tuple[torch.Tensor, torch.Tensor]:
+    """Zones covered this slot and each UAV's unique contribution.
+
+    position_m [B, K, 2], link_ok [B, K]. Returns (covered [B, M] bool, unique [B, K] float: the
+    number of zones that UAV alone covers).
+    """
+    covers, zone = covering_mask(position_m, link_ok, table)
+    batch = position_m.shape[0]
+    m = table.grid_size**2
+    count = torch.zeros(batch, m + 1, device=position_m.device, dtype=position_m.dtype)
+    count.scatter_add_(1, zone.reshape(batch, -1), covers.reshape(batch, -1).to(count.dtype))
+    alone = covers & (torch.gather(count, 1, zone.reshape(batch, -1)).reshape(zone.shape) == 1)
+    return count[:, :m] > 0, alone.sum(-1).to(position_m.dtype)
+
+
+def jain_fairness(score: torch.Tensor) -> torch.Tensor:
+    """Jain's index (sum r)^2 / (M sum r^2) over the last dim; 0 where every r is 0. [..., M] -> [...]."""
+    total_sq = score.sum(-1).square()
+    denom = score.shape[-1] * score.square().sum(-1)
+    return torch.where(denom > 0, total_sq / denom.clamp_min(torch.finfo(score.dtype).tiny), torch.zeros_like(denom))

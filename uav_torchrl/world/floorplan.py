@@ -1,0 +1,105 @@
+"""Floor plans: wall segments read from YAML, validated, scaled and rasterised to the zone grid."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import yaml
+
+FLOORPLAN_DIR = Path(__file__).parent / "floorplans"
+START_CLEARANCE_M = 10.0  # no wall may come this close to a base-station corner (UAVs start there)
+
+
+@dataclass(frozen=True)
+class Floorplan:
+    """Walls as segments ``walls_m`` [W, 4] = (x0, y0, x1, y1) in metres, for a hall of side ``area_m``."""
+
+    name: str
+    area_m: float
+    walls_m: torch.Tensor
+
+
+def available_floorplans() -> list[str]:
+    return sorted(p.stem for p in FLOORPLAN_DIR.glob("*.yaml"))
+
+
+def _resolve(name_or_path: str) -> Path:
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.is_file():
+            raise ValueError(f"floorplan={name_or_path!r}: file not found")
+        return path
+    path = FLOORPLAN_DIR / f"{name_or_path}.yaml"
+    if not path.is_file():
+        raise ValueError(
+            f"floorplan={name_or_path!r}: unknown floor plan; allowed: {available_floorplans()} or a path to a .yaml file"
+        )
+    return path
+
+
+def load_floorplan(name_or_path: str, area_m: float) -> Floorplan:
+    """Load a built-in floor plan by name or a YAML file by path, scaled to a hall of side area_m.
+
+    The file holds ``area_m`` (the side its coordinates refer to) and ``walls``, a list of
+    [x0, y0, x1, y1] in metres. Raises ValueError naming the field for any malformed content.
+    """
+    path = _resolve(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"floorplan file {path}: not valid YAML ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"floorplan file {path}: expected a mapping with 'area_m' and 'walls', got {type(data).__name__}")
+    file_area = data.get("area_m")
+    if not isinstance(file_area, (int, float)) or isinstance(file_area, bool) or not file_area > 0:
+        raise ValueError(f"floorplan file {path}: area_m={file_area!r}, must be a positive number of metres")
+    walls = data.get("walls")
+    if not isinstance(walls, list):
+        raise ValueError(f"floorplan file {path}: walls={walls!r}, must be a list of [x0, y0, x1, y1]")
+    for i, wall in enumerate(walls):
+        if (
+            not isinstance(wall, (list, tuple))
+            or len(wall) != 4
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in wall)
+        ):
+            raise ValueError(f"floorplan file {path}: walls[{i}]={wall!r}, must be 4 finite numbers [x0, y0, x1, y1]")
+        if not all(0 <= v <= file_area for v in wall):
+            raise ValueError(f"floorplan file {path}: walls[{i}]={wall!r} lies outside [0, area_m={file_area}]")
+        if wall[0] == wall[2] and wall[1] == wall[3]:
+            raise ValueError(f"floorplan file {path}: walls[{i}]={wall!r} has zero length")
+    walls_m = torch.tensor(walls, dtype=torch.float32).reshape(-1, 4) * (area_m / file_area)
+    for corner in ((0.0, 0.0), (area_m, area_m)):
+        if len(walls_m) and bool((point_segment_distance_m(torch.tensor(corner), walls_m) < START_CLEARANCE_M).any()):
+            raise ValueError(
+                f"floorplan file {path}: a wall passes within {START_CLEARANCE_M} m of the base-station corner {corner}"
+            )
+    return Floorplan(name=str(data.get("name", path.stem)), area_m=float(area_m), walls_m=walls_m)
+
+
+def point_segment_distance_m(point_m: torch.Tensor, walls_m: torch.Tensor) -> torch.Tensor:
+    """Distance from points [..., 2] to every segment [W, 4]: [..., W]."""
+    a, b = walls_m[:, :2], walls_m[:, 2:]
+    ab = b - a
+    t = (((point_m[..., None, :] - a) * ab).sum(-1) / (ab * ab).sum(-1)).clamp(0.0, 1.0)
+    nearest = a + t[..., None] * ab
+    return torch.linalg.vector_norm(point_m[..., None, :] - nearest, dim=-1)
+
+
+def rasterise_walls(walls_m: torch.Tensor, area_m: float, grid_size: int) -> torch.Tensor:
+    """[G, G] float map (row = y zone, column = x zone), 1 where a wall runs through a zone or along its border."""
+    raster = torch.zeros(grid_size, grid_size)
+    zone_m = area_m / grid_size
+    eps = 1e-3 * zone_m
+    for x0, y0, x1, y1 in walls_m.tolist():
+        n = max(2, int(math.ceil(math.hypot(x1 - x0, y1 - y0) / (0.25 * zone_m))) + 1)
+        t = torch.linspace(0.0, 1.0, n)
+        xs, ys = x0 + t * (x1 - x0), y0 + t * (y1 - y0)
+        for dx in (-eps, eps):
+            for dy in (-eps, eps):
+                col = ((xs + dx) / zone_m).floor().long().clamp(0, grid_size - 1)
+                row = ((ys + dy) / zone_m).floor().long().clamp(0, grid_size - 1)
+                raster[row, col] = 1.0
+    return raster

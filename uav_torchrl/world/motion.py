@@ -1,0 +1,67 @@
+"""UAV motion on the floor plan: action directions, wall and boundary checks."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+ACTION_NAMES_9 = ("hover", "north", "east", "south", "west", "north-east", "south-east", "south-west", "north-west")
+
+
+def action_directions(num_actions: int) -> torch.Tensor:
+    """Unit direction (dx, dy) of each action: [A, 2]. 0 hover, 1 N (+y), 2 E (+x), 3 S, 4 W, 5-8 diagonals."""
+    s = 1.0 / math.sqrt(2.0)
+    table = [(0, 0), (0, 1), (1, 0), (0, -1), (-1, 0), (s, s), (s, -s), (-s, -s), (-s, s)]
+    if num_actions not in (5, 9):
+        raise ValueError(f"num_actions={num_actions!r}: allowed values are 5 or 9")
+    return torch.tensor(table[:num_actions], dtype=torch.float32)
+
+
+def _orientation(a: torch.Tensor, b: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+    """Signed area of (a, b, c), [..., 2] -> [...]."""
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+
+
+def segments_intersect(p0: torch.Tensor, p1: torch.Tensor, q0: torch.Tensor, q1: torch.Tensor) -> torch.Tensor:
+    """Whether closed segments p0-p1 and q0-q1 touch or cross (broadcast over [..., 2]). Touching counts."""
+    o1, o2 = _orientation(p0, p1, q0), _orientation(p0, p1, q1)
+    o3, o4 = _orientation(q0, q1, p0), _orientation(q0, q1, p1)
+    boxes_overlap = (
+        (torch.minimum(p0[..., 0], p1[..., 0]) <= torch.maximum(q0[..., 0], q1[..., 0]))
+        & (torch.minimum(q0[..., 0], q1[..., 0]) <= torch.maximum(p0[..., 0], p1[..., 0]))
+        & (torch.minimum(p0[..., 1], p1[..., 1]) <= torch.maximum(q0[..., 1], q1[..., 1]))
+        & (torch.minimum(q0[..., 1], q1[..., 1]) <= torch.maximum(p0[..., 1], p1[..., 1]))
+    )
+    return (o1 * o2 <= 0) & (o3 * o4 <= 0) & boxes_overlap
+
+
+def crosses_walls(start_m: torch.Tensor, end_m: torch.Tensor, walls_m: torch.Tensor) -> torch.Tensor:
+    """Whether the segment start-end touches any wall: [..., 2] x2, walls [W, 4] -> bool [...]."""
+    if walls_m.shape[0] == 0:
+        return torch.zeros(start_m.shape[:-1], dtype=torch.bool, device=start_m.device)
+    q0, q1 = walls_m[:, :2], walls_m[:, 2:]
+    return segments_intersect(start_m[..., None, :], end_m[..., None, :], q0, q1).any(-1)
+
+
+def move_uavs(
+    position_m: torch.Tensor,
+    action: torch.Tensor,
+    directions: torch.Tensor,
+    step_length_m: float,
+    walls_m: torch.Tensor,
+    area_m: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Apply one decision slot of moves: position [..., K, 2], action [..., K] long.
+
+    A move of ``step_length_m`` along the action's direction that would leave [0, area_m]^2 or
+    touch a wall (checked as a segment, however long) is cancelled: the UAV hovers and is flagged.
+    Returns (new_position_m [..., K, 2], crashed [..., K] bool, flown_m [..., K]).
+    """
+    target = position_m + directions[action] * step_length_m
+    outside = ((target < 0.0) | (target > area_m)).any(-1)
+    crashed = outside | crosses_walls(position_m, target, walls_m)
+    moving = (action != 0) & ~crashed
+    new_position = torch.where(moving[..., None], target, position_m)
+    flown_m = moving.to(position_m.dtype) * step_length_m
+    return new_position, crashed, flown_m
