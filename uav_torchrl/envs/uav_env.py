@@ -80,6 +80,8 @@ class UAVNavigationEnv(EnvBase):
         if c.num_bs == 2:
             home[c.num_uavs // 2 :] = 1
         self.home_bs = home.to(dev)
+        # scenarios per cache block in ``links`` (one block on GPUs)
+        self._block = num_envs if self.device.type == "cuda" else max(1, 2048 // (c.num_bs * c.num_uavs))
         self._make_specs()
         self._state: dict[str, torch.Tensor] = {}
         self._obs: TensorDictBase | None = None
@@ -152,14 +154,19 @@ class UAVNavigationEnv(EnvBase):
         gain = physics.large_scale_gain(distance_m, c.carrier_hz, c.pathloss_exponent)  # [B, NB, K]
         serving = physics.association(gain)
         power_w = physics.power_allocation_w(serving, c.num_bs, c.tx_power_w)
-        h = physics.rician_channel(
-            gain, angle_rad, c.num_antennas, c.rician_k_db, c.num_subpaths, math.radians(c.angular_spread_deg),
-            self._generator,
+        coef, path_angle = physics.rician_paths(
+            gain, angle_rad, c.rician_k_db, c.num_subpaths, math.radians(c.angular_spread_deg), self._generator
         )
-        gram = physics.gram_matrices(h)
-        alpha = (self.noise_w / power_w).unsqueeze(-2) if c.beamformer == "rzf" else 0.0
-        precoded = physics.precoded_gains(gram, serving, c.beamformer, alpha)
-        received_w = physics.received_power_matrix_w(precoded, serving, power_w)
+        alpha = (self.noise_w / power_w).unsqueeze(-2) if c.beamformer == "rzf" else torch.zeros_like(power_w)[:, None]
+        received_w = torch.empty(position_m.shape[0], c.num_uavs, c.num_uavs, device=self.device)
+        # Cache blocking: the channel of a block of scenarios at a time stays in cache (fresh
+        # tensors of tens of MB cost more in page faults than in arithmetic). All random draws
+        # are made above for the whole batch, so results do not depend on the block size.
+        for start in range(0, position_m.shape[0], self._block):
+            blk = slice(start, start + self._block)
+            h = physics.synthesize_channel_pairs(coef[blk], path_angle[blk], c.num_antennas)
+            precoded = physics.precoded_gains(physics.gram_from_pairs(h), serving[blk], c.beamformer, alpha[blk])
+            received_w[blk] = physics.received_power_matrix_w(precoded, serving[blk], power_w[blk])
         sinr, signal_w, _ = physics.sinr(received_w, self.noise_w)
         return {"received_w": received_w, "sinr": sinr, "rss_dbm": physics.w_to_dbm(signal_w)}
 
@@ -195,80 +202,51 @@ class UAVNavigationEnv(EnvBase):
         state = agent_obs.transpose(1, 2).reshape(B, -1)  # [x..., y..., rss..., link...]
         return obs, agent_obs, state
 
-    # ------------------------------------------------------------- EnvBase API
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+    def _slot_outputs(self, position_m, link, covered, crashed, history) -> dict[str, torch.Tensor]:
+        """Everything the env reports for one slot, as a flat dict of tensors (keys as in the TensorDict)."""
+        s = self._state
+        obs, agent_obs, state = self._observe(position_m, link, covered, history)
+        score = s["covered_count"] / s["steps"].clamp_min(1.0)[:, None]  # r_m = F_m / t so far
+        return {
+            "observation": obs,
+            "state": state,
+            "coverage": covered.to(obs.dtype).mean(-1, keepdim=True),
+            "coverage_score": score.mean(-1, keepdim=True),
+            "fairness": jain_fairness(score)[:, None],
+            "agents/observation": agent_obs,
+            "agents/sinr_db": 10.0 * torch.log10(link["sinr"]),
+            "agents/rss_dbm": link["rss_dbm"],
+            "agents/position_m": position_m,
+            "agents/crashed": crashed,
+            "agents/distance_m": s["distance_m"],
+        }
+
+    def simulate_reset(self, mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Bare-tensor reset of the scenarios in ``mask`` [B] bool (all when None); no TensorDict."""
         c, B, K, dev = self.config, self.num_envs, self.config.num_uavs, self.device
-        mask = None
-        if tensordict is not None:
-            r = tensordict.get("_reset", None)
-            if r is None and ("agents", "_reset") in tensordict.keys(True):
-                r = tensordict.get(("agents", "_reset")).any(-2)
-            mask = None if r is None else r.reshape(B)
         position_m = self._start_positions()
         link = self.links(position_m)
-        covered = torch.zeros(B, c.num_zones, dtype=torch.bool, device=dev)
-        obs, agent_obs, state = self._observe(position_m, link, covered, None)
         fresh = {
             "position_m": position_m,
             "distance_m": torch.zeros(B, K, device=dev),
             "steps": torch.zeros(B, device=dev),
             "covered_count": torch.zeros(B, c.num_zones, device=dev),
         }
-        out = self._build(obs, agent_obs, state, link, position_m, fresh["distance_m"],
-                          torch.zeros(B, K, dtype=torch.bool, device=dev), covered, fresh["covered_count"], fresh["steps"])
-        if mask is None or self._obs is None or bool(mask.all()):
-            self._state, self._obs = fresh, out
-        else:
-            for key, value in fresh.items():
-                m = mask.reshape(B, *([1] * (value.dim() - 1)))
-                self._state[key] = torch.where(m, value, self._state[key])
-            self._obs = torch.where(mask, out, self._obs)
-        return self._obs.clone()
+        previous, self._state = self._state, fresh
+        covered = torch.zeros(B, c.num_zones, dtype=torch.bool, device=dev)
+        out = self._slot_outputs(position_m, link, covered, torch.zeros(B, K, dtype=torch.bool, device=dev), None)
+        if mask is not None and self._obs and not bool(mask.all()):
+            keep = lambda new, old: torch.where(mask.reshape(B, *([1] * (new.dim() - 1))), new, old)  # noqa: E731
+            self._state = {k: keep(v, previous[k]) for k, v in fresh.items()}
+            out = {k: keep(v, self._obs[k]) for k, v in out.items()}
+        self._obs = out
+        return out
 
-    def _build(self, obs, agent_obs, state, link, position_m, distance_m, crashed, covered, covered_count, steps):
-        """The observation part of the output TensorDict."""
-        c, B, K = self.config, self.num_envs, self.config.num_uavs
-        score = covered_count / steps.clamp_min(1.0)[:, None]  # r_m = F_m / t so far
-        return TensorDict(
-            {
-                "observation": obs,
-                "state": state,
-                "coverage": covered.float().mean(-1, keepdim=True),
-                "coverage_score": score.mean(-1, keepdim=True),
-                "fairness": jain_fairness(score)[:, None],
-                "agents": TensorDict(
-                    {
-                        "observation": agent_obs,
-                        "sinr_db": 10.0 * torch.log10(link["sinr"]),
-                        "rss_dbm": link["rss_dbm"],
-                        "position_m": position_m,
-                        "crashed": crashed,
-                        "distance_m": distance_m,
-                    },
-                    batch_size=(B, K),
-                    device=self.device,
-                ),
-            },
-            batch_size=(B,),
-            device=self.device,
-        )
-
-    def _check_action(self, action: torch.Tensor) -> None:
-        c = self.config
-        if action.dtype.is_floating_point or action.dtype == torch.bool or action.is_complex():
-            raise ValueError(f"('agents', 'action') has dtype {action.dtype}: must be an integer tensor")
-        if action.shape != (self.num_envs, c.num_uavs):
-            raise ValueError(f"('agents', 'action') has shape {tuple(action.shape)}: expected {(self.num_envs, c.num_uavs)}")
-        if bool(((action < 0) | (action >= c.num_actions)).any()):
-            bad = action[(action < 0) | (action >= c.num_actions)][0].item()
-            raise ValueError(f"('agents', 'action') holds {bad}: actions must lie in [0, {c.num_actions})")
-
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def simulate_step(self, action: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Bare-tensor step (the physics kernels without TorchRL): action [B, K] long -> flat dict."""
         c, s = self.config, self._state
-        action = tensordict.get(("agents", "action"))
-        self._check_action(action)
         position_m, crashed, flown_m = move_uavs(
-            s["position_m"], action.long(), self.directions, c.step_length_m, self.walls_m, c.area_m
+            s["position_m"], action, self.directions, c.step_length_m, self.walls_m, c.area_m
         )
         link = self.links(position_m)
         link_ok = link["sinr"] >= self.sinr_threshold
@@ -277,22 +255,53 @@ class UAVNavigationEnv(EnvBase):
         s["distance_m"] = s["distance_m"] + flown_m
         s["steps"] = s["steps"] + 1.0
         s["covered_count"] = s["covered_count"] + covered
-        history = self._obs.get("observation") if c.observation == "rss" else None
-        obs, agent_obs, state = self._observe(position_m, link, covered, history)
-        out = self._build(obs, agent_obs, state, link, position_m, s["distance_m"], crashed, covered,
-                          s["covered_count"], s["steps"])
+        history = self._obs["observation"] if c.observation == "rss" else None
+        out = self._slot_outputs(position_m, link, covered, crashed, history)
         self._obs = out
         reward = self._reward(link["sinr"], unique)  # [B, K]
         truncated = (s["steps"] >= c.episode_steps)[:, None]  # [B, 1]
-        done_agents = truncated[:, None, :].expand(-1, c.num_uavs, 1)
-        out = out.clone(False)
-        out.set("reward", reward.sum(-1, keepdim=True))
-        out.set(("agents", "reward"), reward[..., None])
+        return {**out, "reward": reward.sum(-1, keepdim=True), "agents/reward": reward[..., None], "truncated": truncated}
+
+    # ------------------------------------------------------------- EnvBase API
+    def _pack(self, flat: dict[str, torch.Tensor]) -> TensorDictBase:
+        B, K = self.num_envs, self.config.num_uavs
+        root = {k: v for k, v in flat.items() if not k.startswith("agents/")}
+        agents = {k[7:]: v for k, v in flat.items() if k.startswith("agents/")}
+        root["agents"] = TensorDict(agents, batch_size=(B, K), device=self.device)
+        return TensorDict(root, batch_size=(B,), device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None:
+            r = tensordict.get("_reset", None)
+            if r is None and ("agents", "_reset") in tensordict.keys(True):
+                r = tensordict.get(("agents", "_reset")).any(-2)
+            mask = None if r is None else r.reshape(self.num_envs)
+        return self._pack(self.simulate_reset(mask))
+
+    def _check_action(self, action: torch.Tensor) -> None:
+        c = self.config
+        if action.dtype.is_floating_point or action.dtype == torch.bool or action.is_complex():
+            raise ValueError(f"('agents', 'action') has dtype {action.dtype}: must be an integer tensor")
+        if action.shape != (self.num_envs, c.num_uavs):
+            raise ValueError(f"('agents', 'action') has shape {tuple(action.shape)}: expected {(self.num_envs, c.num_uavs)}")
+        invalid = (action < 0) | (action >= c.num_actions)
+        if bool(invalid.any()):
+            raise ValueError(
+                f"('agents', 'action') holds {action[invalid][0].item()}: actions must lie in [0, {c.num_actions})"
+            )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(("agents", "action"))
+        self._check_action(action)
+        flat = self.simulate_step(action.long())
+        truncated = flat.pop("truncated")
         false = torch.zeros_like(truncated)
+        agent_shape = (self.num_envs, self.config.num_uavs, 1)
         for key, value in (("done", truncated), ("terminated", false), ("truncated", truncated)):
-            out.set(key, value)
-            out.set(("agents", key), value[:, None, :].expand_as(done_agents).clone())
-        return out
+            flat[key] = value
+            flat[f"agents/{key}"] = value[:, None, :].expand(agent_shape).clone()
+        return self._pack(flat)
 
     def _reward(self, sinr: torch.Tensor, unique_zones: torch.Tensor) -> torch.Tensor:
         """Per-UAV reward [B, K] for the configured mode (see UAVEnvConfig)."""

@@ -23,8 +23,20 @@ def dbm_to_w(power_dbm: torch.Tensor) -> torch.Tensor:
 
 
 def gram_matrices(h: torch.Tensor) -> torch.Tensor:
-    """G[..., b, k, j] = h_{b,k}^H h_{b,j}: complex [..., NB, K, Nt] -> [..., NB, K, K]."""
+    """G[..., b, k, j] = h_{b,k}^H h_{b,j}: complex [..., NB, K, Nt] -> complex [..., NB, K, K]."""
     return h.conj() @ h.transpose(-1, -2)
+
+
+def gram_from_pairs(h_pairs: torch.Tensor) -> torch.Tensor:
+    """As ``gram_matrices`` for real-pair channels [..., K, 2, Nt] -> complex [..., K, K].
+
+    Re G = Hr Hr^T + Hi Hi^T is one real matmul over [Hr | Hi]; Im G = A - A^T with A = Hr Hi^T.
+    """
+    flat = h_pairs.flatten(-2)  # [..., K, 2 Nt] = [Hr | Hi]
+    nt = h_pairs.shape[-1]
+    real = flat @ flat.transpose(-1, -2)
+    cross = flat[..., :nt] @ flat[..., nt:].transpose(-1, -2)
+    return torch.complex(real, cross - cross.transpose(-1, -2))
 
 
 def power_allocation_w(serving: torch.Tensor, num_bs: int, tx_power_w: float) -> torch.Tensor:
