@@ -164,8 +164,8 @@ class UAVNavigationEnv(EnvBase):
         # are made above for the whole batch, so results do not depend on the block size.
         for start in range(0, position_m.shape[0], self._block):
             blk = slice(start, start + self._block)
-            h = physics.synthesize_channel_pairs(coef[blk], path_angle[blk], c.num_antennas)
-            precoded = physics.precoded_gains(physics.gram_from_pairs(h), serving[blk], c.beamformer, alpha[blk])
+            h = physics.synthesize_channel(coef[blk], path_angle[blk], c.num_antennas)
+            precoded = physics.precoded_gains(physics.gram_matrices(h), serving[blk], c.beamformer, alpha[blk])
             received_w[blk] = physics.received_power_matrix_w(precoded, serving[blk], power_w[blk])
         sinr, signal_w, _ = physics.sinr(received_w, self.noise_w)
         return {"received_w": received_w, "sinr": sinr, "rss_dbm": physics.w_to_dbm(signal_w)}
@@ -250,7 +250,7 @@ class UAVNavigationEnv(EnvBase):
         )
         link = self.links(position_m)
         link_ok = link["sinr"] >= self.sinr_threshold
-        covered, unique = covered_zones(position_m, link_ok, self.coverage)
+        covered, unique = covered_zones(position_m, link_ok, self.coverage, unique=c.reward == "coverage")
         s["position_m"] = position_m
         s["distance_m"] = s["distance_m"] + flown_m
         s["steps"] = s["steps"] + 1.0

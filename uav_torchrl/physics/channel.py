@@ -53,6 +53,8 @@ def bs_geometry(
 
 def association(gain: torch.Tensor) -> torch.Tensor:
     """Serving BS of each UAV: the one with the larger large-scale gain. [..., NB, K] -> [..., K] long."""
+    if gain.shape[-2] == 2:  # the common case, without a strided argmax
+        return (gain[..., 1, :] > gain[..., 0, :]).long()
     return gain.argmax(dim=-2)
 
 
@@ -103,37 +105,24 @@ def _split_antennas(num_antennas: int) -> tuple[int, int]:
     return num_antennas // n_inner, n_inner
 
 
-def synthesize_channel_pairs(
+def synthesize_channel(
     coef: torch.Tensor, angle_rad: torch.Tensor, num_antennas: int, spacing_wl: float = 0.5
 ) -> torch.Tensor:
-    """h_n = sum_p coef_p exp(-j 2 pi (d/lambda) n sin(phi_p)) as real pairs: [..., P] x2 -> [..., 2, Nt].
+    """h_n = sum_p coef_p exp(-j 2 pi (d/lambda) n sin(phi_p)): [..., P] x2 -> complex [..., Nt].
 
-    Row 0 holds Re h, row 1 Im h; h equals sqrt(Nt) * sum_p coef_p a(phi_p). The antenna index
-    n = n_inner * a + c factorises the exponential, so each path needs n_outer + n_inner
-    exponentials instead of Nt, and the sum over paths becomes one small batched real matmul.
+    Equals sqrt(Nt) * sum_p coef_p a(phi_p). The antenna index n = n_inner * a + c factorises the
+    exponential, so each path needs n_outer + n_inner real cos/sin pairs instead of Nt complex
+    exponentials, and the sum over paths becomes one small batched complex matmul.
     """
     n_outer, n_inner = _split_antennas(num_antennas)
     dev, dt = angle_rad.device, angle_rad.dtype
     theta = (-2.0 * math.pi * spacing_wl) * torch.sin(angle_rad)  # [..., P]
     idx = torch.cat([torch.arange(n_outer, device=dev, dtype=dt) * n_inner, torch.arange(n_inner, device=dev, dtype=dt)])
-    quarter = torch.tensor([0.0, -0.5 * math.pi], device=dev, dtype=dt)
-    # cos(x - pi/2) = sin(x): one cos call gives both parts, [..., 2, P, n_outer + n_inner]
-    trig = torch.cos(theta[..., None, :, None] * idx + quarter[:, None, None])
-    cos_o, sin_o = trig[..., 0, :, :n_outer], trig[..., 1, :, :n_outer]
-    cr, ci = coef.real[..., None], coef.imag[..., None]
-    ur, ui = cr * cos_o - ci * sin_o, cr * sin_o + ci * cos_o  # coef * outer exponential, [..., P, n_outer]
-    left = torch.cat([torch.cat([ur, ui], -1), torch.cat([-ui, ur], -1)], -2)  # [..., 2P, 2 n_outer]
-    right = trig[..., n_outer:].flatten(-3, -2)  # [cos; sin] of the inner exponentials, [..., 2P, n_inner]
-    h = left.transpose(-1, -2) @ right  # [..., 2 n_outer, n_inner]: Re rows then Im rows
-    return h.reshape(*h.shape[:-2], 2, num_antennas)
-
-
-def synthesize_channel(
-    coef: torch.Tensor, angle_rad: torch.Tensor, num_antennas: int, spacing_wl: float = 0.5
-) -> torch.Tensor:
-    """As ``synthesize_channel_pairs`` but complex: [..., P] x2 -> complex [..., Nt]."""
-    h = synthesize_channel_pairs(coef, angle_rad, num_antennas, spacing_wl)
-    return torch.complex(h[..., 0, :], h[..., 1, :])
+    phase = theta[..., None] * idx  # [..., P, n_outer + n_inner]
+    e = torch.complex(torch.cos(phase), torch.sin(phase))
+    outer = e[..., :n_outer] * coef[..., None]  # [..., P, n_outer]
+    h = outer.transpose(-1, -2) @ e[..., n_outer:]  # [..., n_outer, n_inner]
+    return h.reshape(*h.shape[:-2], num_antennas)
 
 
 def rician_channel(
@@ -145,6 +134,6 @@ def rician_channel(
     angular_spread_rad: float,
     generator: torch.Generator | None = None,
 ) -> torch.Tensor:
-    """One slot's Rician channel, redrawn every call: gain, angle [...] -> h as real pairs [..., 2, Nt]."""
+    """One slot's Rician channel, redrawn every call: gain, angle [...] -> complex h [..., Nt]."""
     coef, angles = rician_paths(gain, angle_rad, rician_k_db, num_subpaths, angular_spread_rad, generator)
-    return synthesize_channel_pairs(coef, angles, num_antennas)
+    return synthesize_channel(coef, angles, num_antennas)

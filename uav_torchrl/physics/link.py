@@ -27,22 +27,10 @@ def gram_matrices(h: torch.Tensor) -> torch.Tensor:
     return h.conj() @ h.transpose(-1, -2)
 
 
-def gram_from_pairs(h_pairs: torch.Tensor) -> torch.Tensor:
-    """As ``gram_matrices`` for real-pair channels [..., K, 2, Nt] -> complex [..., K, K].
-
-    Re G = Hr Hr^T + Hi Hi^T is one real matmul over [Hr | Hi]; Im G = A - A^T with A = Hr Hi^T.
-    """
-    flat = h_pairs.flatten(-2)  # [..., K, 2 Nt] = [Hr | Hi]
-    nt = h_pairs.shape[-1]
-    real = flat @ flat.transpose(-1, -2)
-    cross = flat[..., :nt] @ flat[..., nt:].transpose(-1, -2)
-    return torch.complex(real, cross - cross.transpose(-1, -2))
-
-
 def power_allocation_w(serving: torch.Tensor, num_bs: int, tx_power_w: float) -> torch.Tensor:
     """Each BS splits tx_power_w equally over the UAVs it serves: serving [..., K] -> p_w [..., K]."""
-    served = torch.nn.functional.one_hot(serving, num_bs).sum(-2)  # [..., NB]
-    return tx_power_w / torch.gather(served, -1, serving).to(torch.get_default_dtype())
+    same_bs = (serving.unsqueeze(-1) == serving.unsqueeze(-2)).sum(-1)  # UAVs sharing each UAV's BS, [..., K]
+    return tx_power_w / same_bs.to(torch.get_default_dtype())
 
 
 def precoded_gains(

@@ -68,33 +68,36 @@ def coverage_table(walls_m: torch.Tensor, area_m: float, grid_size: int, coverag
 def covering_mask(position_m: torch.Tensor, link_ok: torch.Tensor, table: CoverageTable) -> tuple[torch.Tensor, torch.Tensor]:
     """Which window zone each UAV covers: position [..., K, 2], link_ok [..., K] bool.
 
-    Returns (covers [..., K, O] bool, zone [..., K, O] long, with M standing for 'outside the grid').
+    Returns (covers [..., K, O] bool, zone [..., K, O] long, with M where the UAV does not cover it).
     """
-    g = table.grid_size
-    col, row = zone_of(position_m, table.zone_m, g)  # [..., K]
-    tcol = col[..., None] + table.offsets[:, 0]
-    trow = row[..., None] + table.offsets[:, 1]
+    g, z = table.grid_size, table.zone_m
+    col, row = zone_of(position_m, z, g)  # [..., K]
     own = row * g + col
-    visible = table.visible[own]  # [..., K, O]
-    centre_x = (tcol.to(position_m.dtype) + 0.5) * table.zone_m
-    centre_y = (trow.to(position_m.dtype) + 0.5) * table.zone_m
-    dist_sq = (centre_x - position_m[..., 0:1]).square() + (centre_y - position_m[..., 1:2]).square()
-    covers = visible & (dist_sq <= table.coverage_range_m**2) & link_ok[..., None]
-    zone = torch.where(visible, trow * g + tcol, torch.full_like(tcol, g * g))
-    return covers, zone
+    # offset of the UAV from its own zone centre, then from each window zone centre
+    fx = (col.to(position_m.dtype) + 0.5) * z - position_m[..., 0]
+    fy = (row.to(position_m.dtype) + 0.5) * z - position_m[..., 1]
+    offsets_m = table.offsets.to(position_m.dtype) * z
+    dist_sq = (offsets_m[:, 0] + fx[..., None]).square() + (offsets_m[:, 1] + fy[..., None]).square()
+    covers = table.visible[own] & (dist_sq <= table.coverage_range_m**2) & link_ok[..., None]
+    zone = own[..., None] + (table.offsets[:, 1] * g + table.offsets[:, 0])
+    return covers, torch.where(covers, zone, g * g)
 
 
-def covered_zones(position_m: torch.Tensor, link_ok: torch.Tensor, table: CoverageTable) -> tuple[torch.Tensor, torch.Tensor]:
+def covered_zones(
+    position_m: torch.Tensor, link_ok: torch.Tensor, table: CoverageTable, unique: bool = True
+) -> tuple[torch.Tensor, torch.Tensor | None]:
     """Zones covered this slot and each UAV's unique contribution.
 
-    position_m [B, K, 2], link_ok [B, K]. Returns (covered [B, M] bool, unique [B, K] float: the
-    number of zones that UAV alone covers).
+    position_m [B, K, 2], link_ok [B, K]. Returns (covered [B, M] bool, alone [B, K] float: the
+    number of zones that UAV alone covers, or None when ``unique`` is False).
     """
     covers, zone = covering_mask(position_m, link_ok, table)
     batch = position_m.shape[0]
     m = table.grid_size**2
     count = torch.zeros(batch, m + 1, device=position_m.device, dtype=position_m.dtype)
     count.scatter_add_(1, zone.reshape(batch, -1), covers.reshape(batch, -1).to(count.dtype))
+    if not unique:
+        return count[:, :m] > 0, None
     alone = covers & (torch.gather(count, 1, zone.reshape(batch, -1)).reshape(zone.shape) == 1)
     return count[:, :m] > 0, alone.sum(-1).to(position_m.dtype)
 
