@@ -11,8 +11,10 @@ from uav_torchrl.physics.link import BEAMFORMERS
 from uav_torchrl.world.floorplan import available_floorplans, _resolve
 
 OBSERVATIONS = ("rss", "map")
-REWARDS = ("paper", "sinr_db", "log_rate", "coverage")
-HISTORY_SLOTS = 4  # the paper's input has 4 channels: the last 4 slots
+REWARDS = ("paper", "sinr_db", "log_rate", "coverage", "drl_ec3")
+ACTION_MODES = ("discrete", "continuous")
+HISTORY_SLOTS = 4
+EC3_HOVER_ENERGY = 0.1  # energy of a hovering slot relative to a full move (drl_ec3 reward)  # the paper's input has 4 channels: the last 4 slots
 
 
 @dataclass(frozen=True)
@@ -22,7 +24,13 @@ class UAVEnvConfig:
     reward: "paper" (alpha * SINR if SINR > threshold else -1, exactly the paper's formula),
     "sinr_db" (alpha * SINR in dB, else -1), "log_rate" (log2(1 + SINR), else -1) or "coverage"
     (-1 without a link, plus coverage_weight * the zones this UAV alone covers / the zones of one
-    coverage disk).
+    coverage disk) or "drl_ec3" (the reward of Liu et al., JSAC 2018, shared by all UAVs:
+    Jain fairness of the coverage scores x the fraction of zones covered now / the mean energy of
+    the slot, in units of a full move with hovering costing ``EC3_HOVER_ENERGY``; minus 1 for a
+    crashed UAV).
+
+    action_mode: "discrete" (num_actions moves of step_length_m) or "continuous" (per UAV a
+    direction in [-pi, pi) rad and a fraction in [0, 1] of step_length_m).
     """
 
     num_uavs: int = 32
@@ -53,6 +61,7 @@ class UAVEnvConfig:
     reward_alpha: float = 1.0
     coverage_weight: float = 1.0
     start_jitter_m: float = 5.0
+    action_mode: str = "discrete"
 
     @classmethod
     def paper(cls, **overrides: Any) -> "UAVEnvConfig":
@@ -128,6 +137,8 @@ def _validate(c: UAVEnvConfig) -> None:
         _fail("beamformer", c.beamformer, f"zero-forcing needs num_uavs ({c.num_uavs}) <= num_antennas ({c.num_antennas})")
     if c.num_actions not in (5, 9):
         _fail("num_actions", c.num_actions, "allowed values are 5 (hover, N, E, S, W) or 9 (+ diagonals)")
+    if c.action_mode not in ACTION_MODES:
+        _fail("action_mode", c.action_mode, f"allowed values are {ACTION_MODES}")
     if c.observation not in OBSERVATIONS:
         _fail("observation", c.observation, f"allowed values are {OBSERVATIONS}")
     if c.reward not in REWARDS:

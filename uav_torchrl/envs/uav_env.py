@@ -16,13 +16,15 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from uav_torchrl import physics
-from uav_torchrl.envs.config import HISTORY_SLOTS, UAVEnvConfig
+from uav_torchrl.envs.config import EC3_HOVER_ENERGY, HISTORY_SLOTS, UAVEnvConfig
 from uav_torchrl.world import (
     action_directions,
+    continuous_displacement_m,
     coverage_table,
     covered_zones,
     jain_fairness,
     load_floorplan,
+    move_by,
     move_uavs,
     rasterise_walls,
     zone_of,
@@ -115,7 +117,7 @@ class UAVNavigationEnv(EnvBase):
         )
         self.action_spec = Composite(
             agents=Composite(
-                action=Categorical(c.num_actions, shape=(B, K), dtype=torch.long, device=dev), shape=(B, K), device=dev
+                action=self._action_leaf_spec(), shape=(B, K), device=dev
             ),
             shape=(B,),
             device=dev,
@@ -136,6 +138,14 @@ class UAVNavigationEnv(EnvBase):
             shape=(B,),
             device=dev,
         )
+
+    def _action_leaf_spec(self):
+        c, B, K, dev = self.config, self.num_envs, self.config.num_uavs, self.device
+        if c.action_mode == "discrete":
+            return Categorical(c.num_actions, shape=(B, K), dtype=torch.long, device=dev)
+        low = torch.tensor([-math.pi, 0.0], device=dev).expand(B, K, 2)
+        high = torch.tensor([math.pi, 1.0], device=dev).expand(B, K, 2)
+        return Bounded(low, high, shape=(B, K, 2), device=dev)
 
     def _set_seed(self, seed: int | None) -> None:
         if seed is not None:
@@ -245,12 +255,16 @@ class UAVNavigationEnv(EnvBase):
     def simulate_step(self, action: torch.Tensor) -> dict[str, torch.Tensor]:
         """Bare-tensor step (the physics kernels without TorchRL): action [B, K] long -> flat dict."""
         c, s = self.config, self._state
-        position_m, crashed, flown_m = move_uavs(
-            s["position_m"], action, self.directions, c.step_length_m, self.walls_m, c.area_m
-        )
+        if c.action_mode == "discrete":
+            position_m, crashed, flown_m = move_uavs(
+                s["position_m"], action, self.directions, c.step_length_m, self.walls_m, c.area_m
+            )
+        else:
+            displacement = continuous_displacement_m(action, c.step_length_m)
+            position_m, crashed, flown_m = move_by(s["position_m"], displacement, self.walls_m, c.area_m)
         link = self.links(position_m)
         link_ok = link["sinr"] >= self.sinr_threshold
-        covered, unique = covered_zones(position_m, link_ok, self.coverage, unique=c.reward == "coverage")
+        covered, share = covered_zones(position_m, link_ok, self.coverage, share=c.reward == "coverage")
         s["position_m"] = position_m
         s["distance_m"] = s["distance_m"] + flown_m
         s["steps"] = s["steps"] + 1.0
@@ -258,7 +272,7 @@ class UAVNavigationEnv(EnvBase):
         history = self._obs["observation"] if c.observation == "rss" else None
         out = self._slot_outputs(position_m, link, covered, crashed, history)
         self._obs = out
-        reward = self._reward(link["sinr"], unique)  # [B, K]
+        reward = self._reward(link["sinr"], share, out, crashed, flown_m)  # [B, K]
         truncated = (s["steps"] >= c.episode_steps)[:, None]  # [B, 1]
         return {**out, "reward": reward.sum(-1, keepdim=True), "agents/reward": reward[..., None], "truncated": truncated}
 
@@ -281,6 +295,16 @@ class UAVNavigationEnv(EnvBase):
 
     def _check_action(self, action: torch.Tensor) -> None:
         c = self.config
+        if c.action_mode == "continuous":
+            if not action.dtype.is_floating_point or action.shape != (self.num_envs, c.num_uavs, 2):
+                raise ValueError(
+                    f"('agents', 'action') has dtype {action.dtype} and shape {tuple(action.shape)}: the continuous "
+                    f"mode expects a float tensor of shape {(self.num_envs, c.num_uavs, 2)} (direction rad, fraction)"
+                )
+            bad = ~((action[..., 0] >= -math.pi) & (action[..., 0] <= math.pi) & (action[..., 1] >= 0) & (action[..., 1] <= 1))
+            if bool(bad.any()):
+                raise ValueError("('agents', 'action') out of range: direction must lie in [-pi, pi], fraction in [0, 1]")
+            return
         if action.dtype.is_floating_point or action.dtype == torch.bool or action.is_complex():
             raise ValueError(f"('agents', 'action') has dtype {action.dtype}: must be an integer tensor")
         if action.shape != (self.num_envs, c.num_uavs):
@@ -294,7 +318,7 @@ class UAVNavigationEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(("agents", "action"))
         self._check_action(action)
-        flat = self.simulate_step(action.long())
+        flat = self.simulate_step(action if self.config.action_mode == "continuous" else action.long())
         truncated = flat.pop("truncated")
         false = torch.zeros_like(truncated)
         agent_shape = (self.num_envs, self.config.num_uavs, 1)
@@ -303,9 +327,13 @@ class UAVNavigationEnv(EnvBase):
             flat[f"agents/{key}"] = value[:, None, :].expand(agent_shape).clone()
         return self._pack(flat)
 
-    def _reward(self, sinr: torch.Tensor, unique_zones: torch.Tensor) -> torch.Tensor:
+    def _reward(self, sinr, coverage_share, out, crashed, flown_m) -> torch.Tensor:
         """Per-UAV reward [B, K] for the configured mode (see UAVEnvConfig)."""
         c = self.config
+        if c.reward == "drl_ec3":
+            energy = (EC3_HOVER_ENERGY + flown_m / max(c.step_length_m, 1e-9)).mean(-1, keepdim=True)  # [B, 1]
+            team = out["fairness"] * out["coverage"] / energy
+            return team.expand_as(sinr) - crashed.to(sinr.dtype)
         if c.reward == "paper":
             value = c.reward_alpha * sinr
         elif c.reward == "sinr_db":
@@ -313,6 +341,6 @@ class UAVNavigationEnv(EnvBase):
         elif c.reward == "log_rate":
             value = torch.log2(1.0 + sinr)
         else:  # coverage
-            value = c.coverage_weight * unique_zones / self.zones_per_disk
+            value = c.coverage_weight * coverage_share / self.zones_per_disk
         above = sinr > self.sinr_threshold
         return torch.where(above, value, torch.full_like(value, -1.0))

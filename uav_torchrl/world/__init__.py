@@ -10,19 +10,28 @@ from uav_torchrl.world.coverage import (
     zone_of,
 )
 from uav_torchrl.world.floorplan import Floorplan, available_floorplans, load_floorplan, rasterise_walls
-from uav_torchrl.world.motion import action_directions, crosses_walls, move_uavs, segments_intersect
+from uav_torchrl.world.motion import (
+    action_directions,
+    continuous_displacement_m,
+    crosses_walls,
+    move_by,
+    move_uavs,
+    segments_intersect,
+)
 
 __all__ = [
     "CoverageTable",
     "Floorplan",
     "action_directions",
     "available_floorplans",
+    "continuous_displacement_m",
     "coverage_table",
     "covered_zones",
     "covering_mask",
     "crosses_walls",
     "jain_fairness",
     "load_floorplan",
+    "move_by",
     "move_uavs",
     "rasterise_walls",
     "segments_intersect",

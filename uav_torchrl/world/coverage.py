@@ -84,22 +84,23 @@ def covering_mask(position_m: torch.Tensor, link_ok: torch.Tensor, table: Covera
 
 
 def covered_zones(
-    position_m: torch.Tensor, link_ok: torch.Tensor, table: CoverageTable, unique: bool = True
+    position_m: torch.Tensor, link_ok: torch.Tensor, table: CoverageTable, share: bool = True
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """Zones covered this slot and each UAV's unique contribution.
+    """Zones covered this slot and each UAV's share of them.
 
-    position_m [B, K, 2], link_ok [B, K]. Returns (covered [B, M] bool, alone [B, K] float: the
-    number of zones that UAV alone covers, or None when ``unique`` is False).
+    position_m [B, K, 2], link_ok [B, K]. Returns (covered [B, M] bool, share [B, K] float: the sum
+    over the zones a UAV covers of 1 / (number of UAVs covering that zone), so the shares add up to
+    the number of covered zones; None when ``share`` is False).
     """
     covers, zone = covering_mask(position_m, link_ok, table)
     batch = position_m.shape[0]
     m = table.grid_size**2
     count = torch.zeros(batch, m + 1, device=position_m.device, dtype=position_m.dtype)
     count.scatter_add_(1, zone.reshape(batch, -1), covers.reshape(batch, -1).to(count.dtype))
-    if not unique:
+    if not share:
         return count[:, :m] > 0, None
-    alone = covers & (torch.gather(count, 1, zone.reshape(batch, -1)).reshape(zone.shape) == 1)
-    return count[:, :m] > 0, alone.sum(-1).to(position_m.dtype)
+    coverers = torch.gather(count, 1, zone.reshape(batch, -1)).reshape(zone.shape)
+    return count[:, :m] > 0, (covers / coverers.clamp_min(1.0)).sum(-1)
 
 
 def jain_fairness(score: torch.Tensor) -> torch.Tensor:

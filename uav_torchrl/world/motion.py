@@ -52,16 +52,33 @@ def move_uavs(
     walls_m: torch.Tensor,
     area_m: float,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Apply one decision slot of moves: position [..., K, 2], action [..., K] long.
+    """Apply one decision slot of discrete moves: position [..., K, 2], action [..., K] long.
 
     A move of ``step_length_m`` along the action's direction that would leave [0, area_m]^2 or
     touch a wall (checked as a segment, however long) is cancelled: the UAV hovers and is flagged.
     Returns (new_position_m [..., K, 2], crashed [..., K] bool, flown_m [..., K]).
     """
-    target = position_m + directions[action] * step_length_m
+    return move_by(position_m, directions[action] * step_length_m, walls_m, area_m)
+
+
+def continuous_displacement_m(action: torch.Tensor, step_length_m: float) -> torch.Tensor:
+    """Continuous action [..., K, 2] = (direction in [-pi, pi) rad, fraction in [0, 1] of the
+    maximum move) -> displacement [..., K, 2] in metres."""
+    length_m = action[..., 1] * step_length_m
+    return torch.stack([length_m * torch.cos(action[..., 0]), length_m * torch.sin(action[..., 0])], dim=-1)
+
+
+def move_by(
+    position_m: torch.Tensor, displacement_m: torch.Tensor, walls_m: torch.Tensor, area_m: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Move every UAV by displacement [..., K, 2] unless the segment leaves the area or touches a wall.
+
+    Returns (new_position_m [..., K, 2], crashed [..., K] bool, flown_m [..., K]).
+    """
+    target = position_m + displacement_m
     outside = ((target < 0.0) | (target > area_m)).any(-1)
+    length_m = torch.linalg.vector_norm(displacement_m, dim=-1)
     crashed = outside | crosses_walls(position_m, target, walls_m)
-    moving = (action != 0) & ~crashed
+    moving = (length_m > 0) & ~crashed
     new_position = torch.where(moving[..., None], target, position_m)
-    flown_m = moving.to(position_m.dtype) * step_length_m
-    return new_position, crashed, flown_m
+    return new_position, crashed, torch.where(moving, length_m, torch.zeros_like(length_m))
