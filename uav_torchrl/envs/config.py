@@ -13,6 +13,7 @@ from uav_torchrl.world.floorplan import available_floorplans, _resolve
 OBSERVATIONS = ("rss", "map")
 REWARDS = ("paper", "sinr_db", "log_rate", "coverage", "drl_ec3")
 ACTION_MODES = ("discrete", "continuous")
+STARTS = ("above_bs", "random")
 HISTORY_SLOTS = 4
 EC3_HOVER_ENERGY = 0.1  # energy of a hovering slot relative to a full move (drl_ec3 reward)  # the paper's input has 4 channels: the last 4 slots
 
@@ -28,6 +29,10 @@ class UAVEnvConfig:
     Jain fairness of the coverage scores x the fraction of zones covered now / the mean energy of
     the slot, in units of a full move with hovering costing ``EC3_HOVER_ENERGY``; minus 1 for a
     crashed UAV).
+
+    start: "above_bs" (the paper's worst case: UAVs 0..K/2-1 above BS 0, the rest above BS 1,
+    jittered by up to start_jitter_m) or "random" (uniform over the hall, clear of walls by 1 m;
+    the JSAC paper's random take-off).
 
     action_mode: "discrete" (num_actions moves of step_length_m) or "continuous" (per UAV a
     direction in [-pi, pi) rad and a fraction in [0, 1] of step_length_m).
@@ -62,6 +67,7 @@ class UAVEnvConfig:
     coverage_weight: float = 1.0
     start_jitter_m: float = 5.0
     action_mode: str = "discrete"
+    start: str = "above_bs"
 
     @classmethod
     def paper(cls, **overrides: Any) -> "UAVEnvConfig":
@@ -139,6 +145,8 @@ def _validate(c: UAVEnvConfig) -> None:
         _fail("num_actions", c.num_actions, "allowed values are 5 (hover, N, E, S, W) or 9 (+ diagonals)")
     if c.action_mode not in ACTION_MODES:
         _fail("action_mode", c.action_mode, f"allowed values are {ACTION_MODES}")
+    if c.start not in STARTS:
+        _fail("start", c.start, f"allowed values are {STARTS}")
     if c.observation not in OBSERVATIONS:
         _fail("observation", c.observation, f"allowed values are {OBSERVATIONS}")
     if c.reward not in REWARDS:

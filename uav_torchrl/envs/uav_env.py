@@ -17,6 +17,7 @@ from torchrl.envs import EnvBase
 
 from uav_torchrl import physics
 from uav_torchrl.envs.config import EC3_HOVER_ENERGY, HISTORY_SLOTS, UAVEnvConfig
+from uav_torchrl.world.floorplan import point_segment_distance_m
 from uav_torchrl.world import (
     action_directions,
     continuous_displacement_m,
@@ -181,14 +182,27 @@ class UAVNavigationEnv(EnvBase):
         return {"received_w": received_w, "sinr": sinr, "rss_dbm": physics.w_to_dbm(signal_w)}
 
     def _start_positions(self) -> torch.Tensor:
-        """Above the home BS, jittered up to start_jitter_m into the hall: [B, K, 2]."""
+        """[B, K, 2]: above the home BS, jittered up to start_jitter_m into the hall, or uniform."""
         c, B, K = self.config, self.num_envs, self.config.num_uavs
         u = torch.rand((B, K, 2), generator=self._generator, device=self.device)
+        if c.start == "random":
+            return self._random_clear_positions(u)
         radius = c.start_jitter_m * torch.sqrt(u[..., 0])
         angle = u[..., 1] * (math.pi / 2)
         offset = torch.stack([radius * torch.cos(angle), radius * torch.sin(angle)], -1)
         inward = torch.where(self.home_bs == 0, 1.0, -1.0)[:, None]  # [K, 1]
         return self.bs_xy_m[self.home_bs] + offset * inward
+
+    def _random_clear_positions(self, u: torch.Tensor, clearance_m: float = 1.0) -> torch.Tensor:
+        """Uniform positions [B, K, 2], redrawn (a fixed number of rounds) where within 1 m of a wall."""
+        position = u * self.config.area_m
+        if self.walls_m.shape[0] == 0:
+            return position
+        for _ in range(16):
+            near = (point_segment_distance_m(position, self.walls_m) < clearance_m).any(-1)
+            fresh = torch.rand(position.shape, generator=self._generator, device=self.device) * self.config.area_m
+            position = torch.where(near[..., None], fresh, position)
+        return position
 
     def _observe(self, position_m: torch.Tensor, link: dict, covered: torch.Tensor, history: torch.Tensor | None):
         """Observation tensors for the current slot (one per scenario, not per UAV)."""
