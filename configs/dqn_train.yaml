@@ -1,0 +1,52 @@
+# python recipes/dqn_train.py [overrides]: DQN for UAV navigation (Huang et al. 2020).
+# Every hyperparameter is here or in a group file; frames = scenario-steps (one env step of one
+# scenario of K UAVs); the paper's budget is 250,000 training examples, batch 100, lr 0.001.
+defaults:
+  - _env_fields@env      # every UAVEnvConfig field at its paper value, so env.<field>=... works
+  - _self_
+  - env: paper           # env presets: paper, small (UAVEnvConfig overrides only)
+  - collector: default
+  - buffer: default
+  - optim: adam
+  - loss: dqn            # dqn, double_dqn, dueling_dqn, vdn, qmix
+  - logger: wandb        # wandb (offline), csv, none
+  - override hydra/job_logging: stdout
+
+seed: 0
+device: cpu
+num_threads: 2           # torch.set_num_threads: the env and the network share these cores
+resume: null             # path to a checkpoint.pt (or its run folder) to continue that run
+
+env:
+  # Training default reward (the paper preset itself keeps reward=paper). The per-UAV coverage
+  # reward pays each UAV for the zones only it covers; the paper's alpha*SINR alone rewards
+  # clustering near a base station. Ablation in docs/training.md. Override: env.reward=paper
+  reward: coverage
+
+model:
+  head_hidden: 128       # map observation: hidden units of the per-UAV head
+
+exploration:             # epsilon-greedy, independently per UAV
+  eps_init: 1.0
+  eps_end: 0.05
+  annealing_fraction: 0.4  # of collector.total_frames
+
+eval:
+  every_frames: 50000    # periodic greedy evaluation ...
+  num_seeds: 4           # ... on these many held-out seeds
+  seed_offset: 100000    # eval seeds: seed_offset + i (training uses `seed`)
+  final_episodes: 25     # final evaluation episodes (metrics.json); paper: 50,000 test examples = 250 x 200
+  final_seed_offset: 200000
+
+checkpoint:
+  every_frames: 50000
+
+hydra:
+  run:
+    dir: outputs/dqn_train/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/dqn_train/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  output_subdir: null    # the recipe writes the resolved config.yaml itself
+  job:
+    chdir: false

@@ -1,0 +1,2 @@
+backend: csv
+exp_name: ${loss.name}_${env.observation}_s${seed}

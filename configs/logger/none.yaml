@@ -1,0 +1,2 @@
+backend: none
+exp_name: ${loss.name}_${env.observation}_s${seed}

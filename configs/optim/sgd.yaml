@@ -1,0 +1,6 @@
+# The paper's optimiser (plain SGD, lr 0.001).
+name: sgd
+lr: 0.001
+momentum: 0.0
+max_grad_norm: 10.0
+num_updates: 40

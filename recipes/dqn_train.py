@@ -1,0 +1,45 @@
+"""Train the DQN UAV navigator: ``python recipes/dqn_train.py [hydra overrides]``.
+
+Examples:
+    python recipes/dqn_train.py                                  # paper preset, full budget
+    python recipes/dqn_train.py env=small collector.total_frames=100000 logger=csv
+    python recipes/dqn_train.py loss=qmix env.observation=map seed=1
+    python recipes/dqn_train.py resume=outputs/dqn_train/<run>/checkpoint.pt
+Writes config.yaml, checkpoint.pt, metrics.json, learning_curve.png and wandb/ into the run folder.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from uav_torchrl.training import register_configs, train
+
+register_configs()
+
+
+@hydra.main(config_path="../configs", config_name="dqn_train", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_dir = HydraConfig.get().runtime.output_dir
+    if cfg.get("resume"):  # continue the same run in the checkpoint's folder
+        path = cfg.resume
+        run_dir = path if os.path.isdir(path) else os.path.dirname(os.path.abspath(path))
+    try:
+        metrics = train(cfg, run_dir)
+    except ValueError as exc:
+        fresh = HydraConfig.get().runtime.output_dir
+        if os.path.isdir(fresh) and not os.listdir(fresh):
+            os.rmdir(fresh)
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    if not metrics.get("interrupted"):
+        print(f"coverage_score={metrics['coverage_score']:.4f} fairness={metrics['fairness']:.4f} "
+              f"episode_reward={metrics['episode_reward']:.4g} train_time_s={metrics['train_time_s']:.0f} -> {run_dir}")
+
+
+if __name__ == "__main__":
+    main()

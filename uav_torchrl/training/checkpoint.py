@@ -1,0 +1,74 @@
+"""Checkpoints: atomic writes, ``torch.load(weights_only=True)``, and ``load_policy``.
+
+A checkpoint is a plain dict of tensors, numbers, strings, lists and dicts (no pickled objects),
+so it loads with ``weights_only=True``. It carries the env config (``env_config``), the resolved
+run config (``cfg``), the networks, optimizer, epsilon, RNG states and the collector's state, so
+that ``resume=PATH`` continues the run exactly where it stopped.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictModule
+
+from uav_torchrl.envs import UAVEnvConfig
+
+FORMAT = 1
+# Fields the network's shapes depend on: a checkpoint must agree on these with the env it runs in.
+SHAPE_FIELDS = ("num_uavs", "num_actions", "observation")
+
+
+def save_checkpoint(state: dict[str, Any], path: str) -> None:
+    """torch.save to a temporary file, then os.replace: a reader never sees half a checkpoint."""
+    tmp = f"{path}.tmp.{os.getpid()}"
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str) -> dict[str, Any]:
+    """The checkpoint dict; a missing or foreign file gives a one-line ValueError."""
+    if os.path.isdir(path):
+        path = os.path.join(path, "checkpoint.pt")
+    if not os.path.isfile(path):
+        raise ValueError(f"checkpoint {path!r} does not exist")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - report any unreadable file in one line
+        raise ValueError(f"checkpoint {path!r} cannot be read: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or "env_config" not in ckpt:
+        raise ValueError(f"checkpoint {path!r} is not a uav_torchrl training checkpoint (format {FORMAT})")
+    return ckpt
+
+
+def check_compatible(ckpt_env: dict[str, Any], config: UAVEnvConfig, path: str, fields=SHAPE_FIELDS) -> None:
+    """One-line ValueError naming the first fields where the checkpoint's env config differs."""
+    target = config.to_dict()
+    diff = [f"{k}: checkpoint {ckpt_env.get(k)!r} vs env {target[k]!r}" for k in fields if ckpt_env.get(k) != target[k]]
+    if config.observation == "map" and ckpt_env.get("grid_size") != target["grid_size"]:
+        diff.append(f"grid_size: checkpoint {ckpt_env.get('grid_size')!r} vs env {target['grid_size']!r}")
+    if diff:
+        raise ValueError(f"checkpoint {path!r} was trained on an incompatible env config ({'; '.join(diff)})")
+
+
+def load_policy(checkpoint_path: str, env) -> TensorDictModule:
+    """The greedy Q-policy of a training checkpoint, for ``env`` (a UAVNavigationEnv).
+
+    The returned module reads the env's TensorDict and writes ("agents", "action") (plus
+    "action_value" and "chosen_action_value"); it is in eval mode with gradients off. A
+    checkpoint whose env config has another number of UAVs, actions or observation mode raises
+    a one-line ValueError.
+    """
+    from uav_torchrl.training.builders import make_actor, make_qnet
+
+    ckpt = load_checkpoint(checkpoint_path)
+    base = getattr(env, "base_env", env)
+    config = base.config
+    check_compatible(ckpt["env_config"], config, checkpoint_path)
+    model_cfg = ckpt["model_cfg"]
+    qnet = make_qnet(config, dueling=model_cfg["dueling"], head_hidden=model_cfg["head_hidden"])
+    qnet.load_state_dict(ckpt["model"])
+    qnet.eval().requires_grad_(False)
+    return make_actor(config, qnet, base.full_action_spec_unbatched).to(base.device)
