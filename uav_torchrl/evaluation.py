@@ -50,7 +50,9 @@ def convergence_step(coverage: Sequence[float] | torch.Tensor, tolerance: float 
     coverage: the instantaneous covered fraction per slot, ``coverage[0]`` at the reset and
     ``coverage[t]`` after t decisions (length T + 1). The final level is the mean over the last
     ``ceil(tail * T)`` slots (at least one). Returns the smallest t in [0, T] such that
-    ``abs(coverage[s] - final) <= tolerance`` for every s >= t (design section 4).
+    ``abs(coverage[s] - final) <= tolerance`` for every s >= t (design section 4). When even the
+    last slot lies outside the band (the curve is still moving at the end), T is returned: "not
+    settled within the episode".
     """
     c = torch.as_tensor(coverage, dtype=torch.float64).flatten()
     if c.numel() < 2:
@@ -62,7 +64,7 @@ def convergence_step(coverage: Sequence[float] | torch.Tensor, tolerance: float 
     if not bool(outside.any()):
         return 0
     last_outside = int(torch.nonzero(outside).max())
-    return last_outside + 1
+    return min(last_outside + 1, steps)
 
 
 def t_quantile(p: float, dof: int) -> float:
