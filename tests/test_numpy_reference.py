@@ -76,8 +76,8 @@ def test_moves_and_wall_checks_agree():
 
 
 def torch_coverage(env: UAVNavigationEnv, position_m: np.ndarray, link_ok: np.ndarray):
-    covered, unique = covered_zones(to_torch(position_m)[None], torch.as_tensor(link_ok)[None], env.coverage)
-    return covered[0].numpy(), unique[0].numpy()
+    covered, share = covered_zones(to_torch(position_m)[None], torch.as_tensor(link_ok)[None], env.coverage)
+    return covered[0].numpy(), share[0].numpy()
 
 
 @pytest.mark.parametrize("los_all_zones", [False, True])
@@ -89,16 +89,20 @@ def test_coverage_matches_torch_on_open_plan_anywhere(los_all_zones):
         # float32-representable positions so both envs see the very same points
         position = rng.uniform(0, cfg.area_m, (8, 2)).astype(np.float32).astype(np.float64)
         link_ok = rng.random(8) < 0.8
-        covered, unique = np_env.coverage(position, link_ok)
-        t_covered, t_unique = torch_coverage(env, position, link_ok)
+        covered, share = np_env.coverage(position, link_ok)
+        t_covered, t_share = torch_coverage(env, position, link_ok)
         np.testing.assert_array_equal(covered, t_covered)
-        np.testing.assert_array_equal(unique, t_unique)
+        np.testing.assert_allclose(share, t_share, rtol=1e-6)
     # by hand: at a zone centre, R_c = 3 zones covers the 29 zones with di^2 + dj^2 <= 9
     centre = np.array([[(10 + 0.5) * cfg.zone_m, (20 + 0.5) * cfg.zone_m]])
     one = NumpyUAVEnv(cfg.replace(num_uavs=1), los_all_zones=los_all_zones)
-    covered, unique = one.coverage(centre, np.array([True]))
-    assert covered.sum() == 29 and unique[0] == 29
+    covered, share = one.coverage(centre, np.array([True]))
+    assert covered.sum() == 29 and share[0] == 29
     assert one.coverage(centre, np.array([False]))[0].sum() == 0
+    # two UAVs on the same spot split those 29 zones: 14.5 each
+    two = NumpyUAVEnv(cfg.replace(num_uavs=2), los_all_zones=los_all_zones)
+    covered, share = two.coverage(np.repeat(centre, 2, 0), np.array([True, True]))
+    assert covered.sum() == 29 and np.all(share == 14.5)
 
 
 @pytest.mark.parametrize("los_all_zones", [False, True])
@@ -110,10 +114,10 @@ def test_coverage_matches_torch_on_paper_hall_at_zone_centres(los_all_zones):
         cells = rng.integers(0, cfg.grid_size, (12, 2))
         position = (cells + 0.5) * cfg.zone_m
         link_ok = rng.random(12) < 0.8
-        covered, unique = np_env.coverage(position, link_ok)
-        t_covered, t_unique = torch_coverage(env, position, link_ok)
+        covered, share = np_env.coverage(position, link_ok)
+        t_covered, t_share = torch_coverage(env, position, link_ok)
         np.testing.assert_array_equal(covered, t_covered)
-        np.testing.assert_array_equal(unique, t_unique)
+        np.testing.assert_allclose(share, t_share, rtol=1e-6)
     # by hand: beside the wall x = 250 (y < 109.375) nothing east of it is covered: the 29-zone
     # disk loses its 5 + 5 + 1 zones one, two and three columns east
     one = NumpyUAVEnv(cfg.replace(num_uavs=1), los_all_zones=los_all_zones)

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from uav_torchrl.envs.config import HISTORY_SLOTS, UAVEnvConfig
+from uav_torchrl.envs.config import EC3_HOVER_ENERGY, HISTORY_SLOTS, UAVEnvConfig
 from uav_torchrl.world import load_floorplan, rasterise_walls
 
 SPEED_OF_LIGHT_M_S = 299_792_458.0
@@ -42,6 +42,12 @@ def segments_touch(p0: np.ndarray, p1: np.ndarray, walls_m: np.ndarray) -> np.nd
         (np.minimum(p0, p1) <= np.maximum(q0, q1)) & (np.minimum(q0, q1) <= np.maximum(p0, p1)), axis=-1
     )
     return (straddle & boxes).any(-1)
+
+
+def _distance_to_segment(point_m: np.ndarray, wall_m: np.ndarray) -> float:
+    a, b = wall_m[:2], wall_m[2:]
+    t = np.clip(np.dot(point_m - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    return float(np.linalg.norm(point_m - (a + t * (b - a))))
 
 
 class NumpyUAVEnv:
@@ -133,15 +139,23 @@ class NumpyUAVEnv:
 
     # ---------------------------------------------------------------- world
     def move(self, position_m: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Moves with boundary and wall checks: returns (new position [K, 2], crashed [K], flown_m [K])."""
+        """Moves with boundary and wall checks: returns (new position [K, 2], crashed [K], flown_m [K]).
+
+        action: [K] ints (discrete) or [K, 2] (direction rad, fraction of a full move) (continuous).
+        """
         c = self.config
-        target = position_m + DIRECTIONS[action] * c.step_length_m
+        if c.action_mode == "discrete":
+            step_m = DIRECTIONS[action] * c.step_length_m
+        else:
+            step_m = (action[:, 1] * c.step_length_m)[:, None] * np.stack([np.cos(action[:, 0]), np.sin(action[:, 0])], -1)
+        target = position_m + step_m
         crashed = ((target < 0) | (target > c.area_m)).any(-1) | segments_touch(position_m, target, self.walls_m)
-        moving = (action != 0) & ~crashed
-        return np.where(moving[:, None], target, position_m), crashed, moving * c.step_length_m
+        length_m = np.linalg.norm(step_m, axis=-1)
+        moving = (length_m > 0) & ~crashed
+        return np.where(moving[:, None], target, position_m), crashed, np.where(moving, length_m, 0.0)
 
     def coverage(self, position_m: np.ndarray, link_ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Zones covered [M] bool and each UAV's number of zones it alone covers [K].
+        """Zones covered [M] bool and each UAV's share of them [K]: sum over its zones of 1 / (UAVs covering it).
 
         A zone is covered by a UAV with a working link within R_c of its centre and no wall on the
         segment between them; the wall test runs on the pairs in range (on all K x M pairs when
@@ -157,7 +171,7 @@ class NumpyUAVEnv:
             covers[uav, zone] = ~segments_touch(position_m[uav], centres[zone], self.walls_m)
         covers &= link_ok[:, None]  # [K, M]
         count = covers.sum(0)
-        return count > 0, (covers & (count == 1)).sum(1).astype(float)
+        return count > 0, (covers / np.maximum(count, 1)).sum(1)
 
     # ---------------------------------------------------------------- MDP
     def _observe(self, position_m, link, covered, crashed) -> dict[str, np.ndarray]:
@@ -186,20 +200,34 @@ class NumpyUAVEnv:
                 "agents/sinr_db": 10 * np.log10(link["sinr"]), "agents/rss_dbm": link["rss_dbm"],
                 "agents/position_m": position_m, "agents/crashed": crashed, "agents/distance_m": self.distance_m}
 
-    def reward(self, sinr: np.ndarray, unique_zones: np.ndarray) -> np.ndarray:
-        """Per-UAV reward [K] for the configured mode; -1 when SINR <= threshold."""
+    def reward(self, sinr, share, out, crashed, flown_m) -> np.ndarray:
+        """Per-UAV reward [K] for the configured mode; -1 when SINR <= threshold (drl_ec3: when crashed)."""
         c = self.config
+        if c.reward == "drl_ec3":
+            energy = (EC3_HOVER_ENERGY + flown_m / max(c.step_length_m, 1e-9)).mean()
+            return out["fairness"] * out["coverage"] / energy - crashed
         value = {"paper": lambda: c.reward_alpha * sinr, "sinr_db": lambda: c.reward_alpha * 10 * np.log10(sinr),
                  "log_rate": lambda: np.log2(1 + sinr),
-                 "coverage": lambda: c.coverage_weight * unique_zones / self.zones_per_disk}[c.reward]()
+                 "coverage": lambda: c.coverage_weight * share / self.zones_per_disk}[c.reward]()
         return np.where(sinr > self.threshold, value, -1.0)
+
+    def start_positions(self) -> np.ndarray:
+        """[K, 2]: above the home BS, jittered up to start_jitter_m into the hall, or uniform (start="random")."""
+        c, K = self.config, self.config.num_uavs
+        u = self.rng.random((K, 2))
+        if c.start == "random":  # uniform over the hall, redrawn (16 rounds) where within 1 m of a wall
+            position = u * c.area_m
+            for _ in range(16):
+                near = np.array([any(_distance_to_segment(p, w) < 1.0 for w in self.walls_m) for p in position], bool)
+                position[near] = self.rng.random((near.sum(), 2)) * c.area_m
+            return position
+        radius, angle = c.start_jitter_m * np.sqrt(u[:, 0]), u[:, 1] * np.pi / 2
+        inward = np.where(self.home_bs == 0, 1.0, -1.0)[:, None]
+        return self.bs_xy_m[self.home_bs] + inward * np.stack([radius * np.cos(angle), radius * np.sin(angle)], -1)
 
     def reset(self) -> dict[str, np.ndarray]:
         c, K = self.config, self.config.num_uavs
-        u = self.rng.random((K, 2))
-        radius, angle = c.start_jitter_m * np.sqrt(u[:, 0]), u[:, 1] * np.pi / 2
-        inward = np.where(self.home_bs == 0, 1.0, -1.0)[:, None]
-        self.position_m = self.bs_xy_m[self.home_bs] + inward * np.stack([radius * np.cos(angle), radius * np.sin(angle)], -1)
+        self.position_m = self.start_positions()
         self.distance_m, self.steps, self.covered_count = np.zeros(K), 0, np.zeros(c.num_zones)
         self._history = None
         link = self.links(self.position_m)
@@ -208,14 +236,18 @@ class NumpyUAVEnv:
     def step(self, actions: np.ndarray) -> dict[str, np.ndarray]:
         c = self.config
         actions = np.asarray(actions)
-        if actions.shape != (c.num_uavs,) or actions.min() < 0 or actions.max() >= c.num_actions:
+        if c.action_mode == "discrete" and (
+            actions.shape != (c.num_uavs,) or actions.min() < 0 or actions.max() >= c.num_actions
+        ):
             raise ValueError(f"actions must be {c.num_uavs} integers in [0, {c.num_actions}), got {actions!r}")
+        if c.action_mode == "continuous" and actions.shape != (c.num_uavs, 2):
+            raise ValueError(f"actions must be [{c.num_uavs}, 2] (direction rad, fraction), got shape {actions.shape}")
         self.position_m, crashed, flown_m = self.move(self.position_m, actions)
         link = self.links(self.position_m)
-        covered, unique = self.coverage(self.position_m, link["sinr"] >= self.threshold)
+        covered, share = self.coverage(self.position_m, link["sinr"] >= self.threshold)
         self.distance_m = self.distance_m + flown_m
         self.steps += 1
         self.covered_count = self.covered_count + covered
         out = self._observe(self.position_m, link, covered, crashed)
-        reward = self.reward(link["sinr"], unique)
+        reward = self.reward(link["sinr"], share, out, crashed, flown_m)
         return {**out, "reward": reward.sum(), "agents/reward": reward, "truncated": self.steps >= c.episode_steps}
