@@ -1,0 +1,63 @@
+# python recipes/ddpg_ec3_train.py [overrides]: DRL-EC3 (Liu et al., JSAC 2018), centralised DDPG.
+# Frames = scenario-steps (one env step of one scenario of K UAVs).
+defaults:
+  - _env_fields@env      # every UAVEnvConfig field at its paper value, so env.<field>=... works
+  - _self_
+  - env: ec3             # the JSAC scenario approximation (configs/env/ec3.yaml)
+  - logger: wandb        # wandb (offline), csv, none
+  - override hydra/job_logging: stdout
+
+seed: 0
+device: cpu
+num_threads: 1           # torch.set_num_threads: 1 on the shared 2-core machine (2 threads measured 10x slower there)
+
+collector:
+  num_envs: 32
+  frames_per_batch: 256  # 8 env steps of the 32 scenarios per collection
+  total_frames: 102400
+  learning_starts: 4096
+
+buffer:
+  size: 200000
+  batch_size: 1024       # JSAC
+
+model:
+  hidden: [400, 300]     # JSAC: two hidden layers, ReLU; actor output tanh
+
+loss:
+  name: drl_ec3
+  gamma: 0.9             # JSAC
+  tau: 0.001             # JSAC soft target update
+  loss_function: l2
+  reward_scale: 0.1      # learning signal = reward_scale * mean over UAVs of ("agents", "reward") (keeps Q in ~[0, 10])
+
+optim:                   # Adam, learning rates and L2 weight decay as in DDPG (Lillicrap et al. 2016)
+  actor_lr: 1.0e-4
+  critic_lr: 1.0e-3
+  actor_weight_decay: 0.0
+  critic_weight_decay: 1.0e-3
+  num_updates: 16        # gradient steps per collected batch (16 frames per update)
+
+exploration:             # Gaussian noise, std = sigma * (direction_std_rad, fraction_std), annealed linearly
+  sigma_init: 0.5
+  sigma_end: 0.05
+  annealing_fraction: 0.8  # of the collected batches
+  direction_std_rad: 3.141592653589793
+  fraction_std: 0.5
+
+eval:
+  every_frames: 25600
+  num_seeds: 4
+  seed_offset: 100000
+  final_episodes: 10
+  final_seed_offset: 200000
+
+hydra:
+  run:
+    dir: outputs/ddpg_ec3_train/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/ddpg_ec3_train/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  output_subdir: null
+  job:
+    chdir: false

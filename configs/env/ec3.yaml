@@ -1,0 +1,25 @@
+# DRL-EC3's scenario (Liu et al., IEEE JSAC 36(9), 2018), approximated in our simulator.
+# UAVEnvConfig field overrides only (consumed as `UAVEnvConfig.paper(**cfg.env)`).
+# 1 km x 1 km open area, 10 x 10 cells with a point of interest at each cell centre (our zone
+# centres), 7 UAVs, coverage range 250 m (the JSAC paper's 2.5 in 100 m units), random take-off,
+# continuous (direction, distance) moves and the JSAC reward (fairness x coverage / energy).
+area_m: 1000.0
+grid_size: 10
+num_uavs: 7
+coverage_range_m: 250.0
+start: random
+floorplan: open
+action_mode: continuous
+reward: drl_ec3
+observation: map
+# The JSAC paper has no base-station link: a PoI is covered by any UAV within range. Our
+# coverage rule also asks for SINR >= sinr_threshold_db; -200 dB switches that condition off
+# (every UAV counts as linked). The radio is still simulated each slot but gates nothing, so
+# it is kept small (1 BS, 8 antennas) to save time.
+sinr_threshold_db: -200.0
+num_bs: 1
+num_antennas: 8
+# Our choices (the JSAC paper's slot length and speed are not used here): a full move is 25 m
+# per 1 s slot (90 km/h), so a UAV crosses the area in 40 slots; 100-slot episodes.
+speed_kmh: 90.0
+episode_steps: 100
