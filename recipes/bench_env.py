@@ -1,0 +1,254 @@
+"""Benchmark the batched env against a naive numpy env stepped one scenario at a time.
+
+    python recipes/bench_env.py                                   # paper preset, B in 1 64 256 1024
+    python recipes/bench_env.py --batch-sizes 1 1024 --threads 1 --device cpu
+    python recipes/bench_env.py --beamformer zf --out outputs/bench_env/zf.json
+
+Measures, for each device (CPU, and CUDA when available) and batch size B:
+- ``env.step`` (TorchRL EnvBase + TensorDict, random actions) and the bare kernels
+  ``env.simulate_step(action)``, in scenario-steps/s and UAV-steps/s (median and best repeat);
+- framework overhead = (env.step time - simulate_step time) / env.step time;
+- the ratio to the numpy reference (uav_torchrl.bench.NumpyUAVEnv, one scenario per step, so
+  its scenario-steps/s does not depend on B), measured in the same run with the same threads.
+Prints an aligned table and writes every number with the machine's description to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 64, 256, 1024], help="scenarios per env (B)")
+    p.add_argument("--steps", type=int, default=20, help="timed torch steps per repeat (at least --min-scenario-steps / B)")
+    p.add_argument("--min-scenario-steps", type=int, default=100, help="timed scenario-steps per repeat at small B")
+    p.add_argument("--numpy-steps", type=int, default=40, help="timed numpy scenario-steps per repeat")
+    p.add_argument("--repeats", type=int, default=5, help="timed repeats; medians and minima are reported")
+    p.add_argument("--warmup", type=int, default=3, help="untimed steps before the first repeat")
+    p.add_argument("--device", choices=["all", "cpu", "cuda"], default="all", help="all = cpu, and cuda if available")
+    p.add_argument("--threads", type=int, default=2, help="torch intra-op threads, also numpy/BLAS threads")
+    p.add_argument("--num-uavs", type=int, default=32)
+    p.add_argument("--num-antennas", type=int, default=128)
+    p.add_argument("--num-subpaths", type=int, default=8)
+    p.add_argument("--beamformer", choices=["mrt", "zf", "rzf"], default="mrt")
+    p.add_argument("--floorplan", default="paper_hall")
+    p.add_argument("--no-numpy-all-zones", action="store_true", help="skip the numpy variant with LoS against every zone")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="outputs/bench_env/bench_env.json")
+    args = p.parse_args(argv)
+    if min(args.batch_sizes) < 1 or args.steps < 1 or args.repeats < 1 or args.threads < 1 or args.numpy_steps < 1:
+        p.error("--batch-sizes, --steps, --numpy-steps, --repeats and --threads must be >= 1")
+    return args
+
+
+ARGS = parse_args()
+# BLAS / OpenMP pools read these once, when numpy and torch are first imported.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = str(ARGS.threads)
+
+import json  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import tensordict  # noqa: E402
+import torch  # noqa: E402
+import torchrl  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from uav_torchrl.bench import NumpyUAVEnv  # noqa: E402
+from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
+
+try:  # optional: also caps pools that ignore the environment variables
+    from threadpoolctl import threadpool_limits  # noqa: E402
+except ImportError:
+    threadpool_limits = None
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine_info(devices: list[str]) -> dict:
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = None
+    info = {
+        "cpu_model": cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "cpus_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "load_average_1_5_15": os.getloadavg() if hasattr(os, "getloadavg") else None,
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "torchrl": torchrl.__version__,
+        "tensordict": tensordict.__version__,
+        "numpy": np.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "numpy_threads": ARGS.threads,
+        "threadpoolctl": threadpool_limits is not None,
+        "git_commit": commit,
+    }
+    if "cuda" in devices:
+        info["cuda_device"] = torch.cuda.get_device_name(0)
+        info["cuda_version"] = torch.version.cuda
+    return info
+
+
+def summary(per_step_s: list[float], scenarios: int, num_uavs: int) -> dict:
+    """Median and best of the per-step times of each repeat, and the rates they give."""
+    med, best = statistics.median(per_step_s), min(per_step_s)
+    return {
+        "per_step_s": per_step_s,
+        "median_step_s": med,
+        "min_step_s": best,
+        "scenario_steps_per_s": scenarios / med,
+        "scenario_steps_per_s_best": scenarios / best,
+        "uav_steps_per_s": scenarios * num_uavs / med,
+    }
+
+
+def time_torch(env: UAVNavigationEnv, kind: str, steps: int, bar: tqdm) -> list[float]:
+    """Per-step seconds of ``env.step`` (kind "env_step") or ``env.simulate_step``, one entry per repeat."""
+    c, dev = env.config, env.device
+    gen = torch.Generator(device=dev).manual_seed(ARGS.seed)
+    actions = [torch.randint(0, c.num_actions, (env.num_envs, c.num_uavs), generator=gen, device=dev) for _ in range(steps)]
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+    td = env.reset()
+
+    def run(action_list):
+        if kind == "env_step":
+            for a in action_list:
+                td.set(("agents", "action"), a)
+                env.step(td)
+        else:
+            for a in action_list:
+                env.simulate_step(a)
+
+    run(actions[: ARGS.warmup])
+    times = []
+    for _ in range(ARGS.repeats):
+        env.reset()  # untimed; keeps every repeat inside one episode
+        sync()
+        start = time.perf_counter()
+        run(actions)
+        sync()
+        times.append((time.perf_counter() - start) / steps)
+        bar.update(1)
+    return times
+
+
+def time_numpy(config: UAVEnvConfig, los_all_zones: bool, bar: tqdm) -> list[float]:
+    env = NumpyUAVEnv(config, seed=ARGS.seed, los_all_zones=los_all_zones)
+    rng = np.random.default_rng(ARGS.seed)
+    actions = rng.integers(0, config.num_actions, (ARGS.numpy_steps, config.num_uavs))
+    env.reset()
+    for a in actions[: ARGS.warmup]:
+        env.step(a)
+    times = []
+    for _ in range(ARGS.repeats):
+        env.reset()
+        start = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        times.append((time.perf_counter() - start) / len(actions))
+        bar.update(1)
+    return times
+
+
+def fmt_rate(x: float) -> str:
+    return f"{x:,.0f}" if x >= 100 else f"{x:,.1f}"
+
+
+def print_table(result: dict) -> None:
+    head = ["device", "B", "step ms", "scen-steps/s", "best", "UAV-steps/s", "sim ms", "sim scen/s", "overhead", "x numpy"]
+    rows = []
+    for r in result["torch"]:
+        s, k = r["env_step"], r["simulate_step"]
+        rows.append([
+            r["device"], str(r["batch_size"]), f"{s['median_step_s'] * 1e3:.2f}", fmt_rate(s["scenario_steps_per_s"]),
+            fmt_rate(s["scenario_steps_per_s_best"]), fmt_rate(s["uav_steps_per_s"]), f"{k['median_step_s'] * 1e3:.2f}",
+            fmt_rate(k["scenario_steps_per_s"]), f"{100 * r['framework_overhead']:.1f}%", f"{r['ratio_vs_numpy']:.1f}",
+        ])
+    for name, n in result["numpy"].items():
+        rows.append([f"numpy:{name}", "1", f"{n['median_step_s'] * 1e3:.2f}", fmt_rate(n["scenario_steps_per_s"]),
+                     fmt_rate(n["scenario_steps_per_s_best"]), fmt_rate(n["uav_steps_per_s"]), "", "", "", "1.0"])
+    width = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(head)]
+    line = lambda cells: "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, width)))  # noqa: E731
+    m, st = result["machine"], result["settings"]
+    print(f"\nenv.step, paper preset ({st['floorplan']}, K={st['num_uavs']}, Nt={st['num_antennas']}, L={st['num_subpaths']}, "
+          f"{st['beamformer'].upper()}), random actions; {m['cpu_model']}, {m['cpus_usable']} cores, "
+          f"{m['torch_threads']} threads; torch {m['torch']}, torchrl {m['torchrl']}")
+    print(line(head))
+    print(line(["-" * w for w in width]))
+    for row in rows:
+        print(line(row))
+    print("median of repeats (best = fastest repeat); overhead = (env.step - simulate_step) / env.step; "
+          "x numpy = torch scen-steps/s / numpy (LoS in range) scen-steps/s")
+
+
+def main() -> None:
+    torch.set_num_threads(ARGS.threads)
+    if threadpool_limits is not None:
+        threadpool_limits(ARGS.threads)  # applies until the process exits
+    devices = ["cpu"] if ARGS.device in ("all", "cpu") else []
+    if ARGS.device in ("all", "cuda"):
+        if torch.cuda.is_available():
+            devices.append("cuda")
+        elif ARGS.device == "cuda":
+            sys.exit("--device cuda: torch.cuda.is_available() is False")
+    config = UAVEnvConfig.paper(
+        num_uavs=ARGS.num_uavs, num_antennas=ARGS.num_antennas, num_subpaths=ARGS.num_subpaths,
+        beamformer=ARGS.beamformer, floorplan=ARGS.floorplan,
+    )
+    steps_for = {b: min(max(ARGS.steps, math.ceil(ARGS.min_scenario_steps / b)), config.episode_steps - ARGS.warmup)
+                 for b in ARGS.batch_sizes}
+    numpy_variants = [("los_in_range", False)] + ([] if ARGS.no_numpy_all_zones else [("los_all_zones", True)])
+    total = ARGS.repeats * (len(numpy_variants) + 2 * len(devices) * len(ARGS.batch_sizes))
+    wall_start = time.perf_counter()
+    result = {"machine": machine_info(devices), "settings": {**config.to_dict(), **{
+        k: v for k, v in vars(ARGS).items() if k not in ("num_uavs", "num_antennas", "num_subpaths", "beamformer", "floorplan")
+    }, "torch_steps_per_batch_size": steps_for}, "numpy": {}, "torch": []}
+    with tqdm(total=total, desc="bench_env", unit="repeat", file=sys.stderr) as bar:
+        for name, all_zones in numpy_variants:
+            bar.set_postfix_str(f"numpy {name}")
+            result["numpy"][name] = summary(time_numpy(config, all_zones, bar), 1, config.num_uavs)
+        reference = result["numpy"]["los_in_range"]["scenario_steps_per_s"]
+        for device in devices:
+            for b in ARGS.batch_sizes:
+                env = UAVNavigationEnv(config, num_envs=b, device=device, seed=ARGS.seed)
+                row = {"device": device, "batch_size": b, "steps_per_repeat": steps_for[b]}
+                for kind in ("env_step", "simulate_step"):
+                    bar.set_postfix_str(f"{device} B={b} {kind}")
+                    row[kind] = summary(time_torch(env, kind, steps_for[b], bar), b, config.num_uavs)
+                t_env, t_sim = row["env_step"]["median_step_s"], row["simulate_step"]["median_step_s"]
+                row["framework_overhead"] = (t_env - t_sim) / t_env
+                row["ratio_vs_numpy"] = row["env_step"]["scenario_steps_per_s"] / reference
+                result["torch"].append(row)
+                del env
+                if device == "cuda":
+                    torch.cuda.empty_cache()
+    result["wall_time_s"] = time.perf_counter() - wall_start
+    print_table(result)
+    out = Path(ARGS.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(f"wrote {out} ({result['wall_time_s']:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
