@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 import torch
 import yaml
 
-# The reference machine has 2 cores; more intra-op threads than cores costs 2-6x.
-torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+# One intra-op thread, deliberately: the tests run small tensors, and on the shared 2-core machine a
+# second OpenMP thread made every transcendental call (sin, exp, log) on a 216-element tensor cost
+# ~15 ms in barrier waits (2 us with one thread) whenever other jobs kept the cores busy.
+torch.set_num_threads(1)
 
 CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA is not available")
 DEVICES = ["cpu", pytest.param("cuda", marks=CUDA)]

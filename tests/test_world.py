@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from fractions import Fraction
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -64,7 +65,7 @@ def test_builtin_floorplans_load():
 @pytest.mark.parametrize("name", ["open", "paper_hall", "maze"])
 def test_every_zone_is_reachable_from_the_base_station_corners(name):
     """A UAV can fly (zone centre to zone centre, without touching a wall) from (0, 0) everywhere."""
-    g, z = 32, 500.0 / 32
+    g = 32
     walls = load_floorplan(name, 500.0).walls_m
     centres = zone_centres_m(500.0, g)
     seen, todo = {0}, deque([0])
@@ -78,7 +79,6 @@ def test_every_zone_is_reachable_from_the_base_station_corners(name):
                 seen.add(n)
                 todo.append(n)
     assert len(seen) == g * g
-    del z
 
 
 def test_rasterise_walls_hand_case():
@@ -105,13 +105,13 @@ def test_malformed_floorplan_files_raise_value_error_naming_the_field(write_floo
     }
     for what, (content, needle) in cases.items():
         path = write_floorplan(content)
-        with pytest.raises(ValueError, match=None) as info:
+        with pytest.raises(ValueError) as info:
             load_floorplan(path, 100.0)
         assert needle in str(info.value), what
     with pytest.raises(ValueError, match="nope"):
         load_floorplan("nope", 100.0)
     with pytest.raises(ValueError, match="not found"):
-        load_floorplan(str(write_floorplan("x: 1").replace(".yaml", "_missing.yaml")), 100.0)
+        load_floorplan(str(Path(write_floorplan("x: 1")).with_name("missing.yaml")), 100.0)
 
 
 # ------------------------------------------------------------------- segments
