@@ -14,7 +14,7 @@ defaults:
 
 seed: 0
 device: cpu
-num_threads: 2           # torch.set_num_threads: the env and the network share these cores
+num_threads: 1           # torch.set_num_threads (measured in docs/training.md: 1 beats 2 on 2 shared cores)
 resume: null             # path to a checkpoint.pt (or its run folder) to continue that run
 
 env:

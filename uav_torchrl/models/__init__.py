@@ -9,8 +9,11 @@ Heads:
     rss observation: Linear(256 -> K * A), reshaped to [K, A] (one Q-head per UAV, the paper's
         output layer).
     map observation: one head shared by all UAVs that reads the torso's 256 features together
-        with that UAV's own inputs (x, y, scaled RSS, link ok), so the heads can tell the UAVs
-        apart: MLP(256 + 4 -> head_hidden -> A).
+        with that UAV's own inputs (x, y, scaled RSS, link ok) and its one-hot index, so the heads
+        can tell the UAVs apart: MLP(256 + 4 + K -> head_hidden -> A). The index matters: the UAVs
+        take off within 5 m of each other above a base station, so their positions are almost
+        equal and a greedy policy without it moves them as one flock (measured: coverage below a
+        random policy's on env=small); with it each UAV can learn its own role.
     Inputs smaller than MIN_SIZE = 14 (the rss observation with K < 14 UAVs) are zero-padded at
         the bottom and right up to 14 x 14, the smallest input the three convolutions accept.
     dueling=True: the last layer is split into a value stream V and an advantage stream A on the
@@ -106,7 +109,10 @@ class PaperQNet(nn.Module):
             self.head = out
         else:
             last = _Dueling(head_hidden, num_actions) if dueling else nn.Linear(head_hidden, num_actions)
-            self.head = nn.Sequential(nn.Linear(TORSO_FEATURES + agent_features, head_hidden), nn.ReLU(), last)
+            self.head = nn.Sequential(
+                nn.Linear(TORSO_FEATURES + agent_features + num_uavs, head_hidden), nn.ReLU(), last
+            )
+            self.register_buffer("agent_id", torch.eye(num_uavs), persistent=False)
 
     def forward(self, obs: torch.Tensor, agent_obs: torch.Tensor | None = None) -> torch.Tensor:
         lead = obs.shape[:-3]
@@ -117,5 +123,6 @@ class PaperQNet(nn.Module):
         if agent_obs is None:
             raise ValueError("map observation: PaperQNet.forward needs the per-UAV inputs agent_obs [..., K, F]")
         agent_obs = agent_obs.reshape(-1, *agent_obs.shape[-2:])  # [N, K, F]
-        x = torch.cat([features[:, None].expand(-1, agent_obs.shape[1], -1), agent_obs], -1)
+        n, k = agent_obs.shape[:2]
+        x = torch.cat([features[:, None].expand(-1, k, -1), agent_obs, self.agent_id.expand(n, k, k)], -1)
         return self.head(x).reshape(*lead, agent_obs.shape[1], self.num_actions)

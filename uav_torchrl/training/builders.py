@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from typing import Any, Mapping
 
 import torch
@@ -98,6 +99,8 @@ def make_buffer(
     """Prioritized replay (proportional, Schaul et al. 2016) on a lazy tensor or memmap storage."""
     if on_disk:
         if scratch_dir is not None:
+            # the scratch files of an earlier process are stale (checkpoints dump the buffer elsewhere)
+            shutil.rmtree(scratch_dir, ignore_errors=True)
             os.makedirs(scratch_dir, exist_ok=True)
         storage = LazyMemmapStorage(size, scratch_dir=scratch_dir)
     else:

@@ -18,7 +18,7 @@ from uav_torchrl.envs import UAVEnvConfig
 
 FORMAT = 1
 # Fields the network's shapes depend on: a checkpoint must agree on these with the env it runs in.
-SHAPE_FIELDS = ("num_uavs", "num_actions", "observation")
+SHAPE_FIELDS = ("num_uavs", "num_actions", "observation", "action_mode")
 
 
 def save_checkpoint(state: dict[str, Any], path: str) -> None:

@@ -38,7 +38,9 @@ def validate_config(cfg: DictConfig) -> None:
         return value
 
     get_loss_entry(cfg.loss.name)
-    B.make_env_config(cfg.env)  # UAVEnvConfig validates every field
+    env_config = B.make_env_config(cfg.env)  # UAVEnvConfig validates every field
+    if env_config.action_mode != "discrete":
+        raise ValueError(f"env.action_mode={env_config.action_mode!r}: the DQN losses need action_mode=discrete")
     c = cfg.collector
     num_envs = positive_int("collector.num_envs", c.num_envs)
     fpb = positive_int("collector.frames_per_batch", c.frames_per_batch)
@@ -197,7 +199,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         base._obs = dict(resume["env_obs"])
         for key, value in resume["carrier"].items():
             if not key.startswith("collector/"):
-                collector._carrier.set_(tuple(key.split("/")), value)
+                collector._carrier.set(tuple(key.split("/")), value)
         torch.set_rng_state(resume["rng"]["torch"])
         rb._rng.set_state(resume["rng"]["buffer"])
         if resume.get("buffer_dir") and os.path.isdir(resume["buffer_dir"]):

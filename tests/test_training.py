@@ -1,0 +1,242 @@
+"""The DQN pipeline: every loss trains, resume equals uninterrupted, bad input fails in one line."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import open_dict
+from tensordict.nn import TensorDictModuleBase
+from torchrl.objectives import SoftUpdate
+
+from uav_torchrl.envs import UAVNavigationEnv
+from uav_torchrl.evaluation import evaluate_policy
+from uav_torchrl.objectives import available_losses
+from uav_torchrl.training import (
+    BUFFER_KEYS, load_policy, make_actor, make_buffer, make_collector, make_env, make_env_config,
+    make_exploration, make_loss, make_optimizer, make_qnet, register_configs, train,
+)
+from uav_torchrl.training.builders import loss_uses_dueling
+
+CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+LOSSES = ["dqn", "double_dqn", "dueling_dqn", "vdn", "qmix"]
+register_configs()
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """The pipeline runs with num_threads=1 (the shipped default); restore the suite's setting after."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+# A tiny run: 8 scenarios x 8 steps per batch, 4 updates of 16 samples per batch.
+TINY = [
+    "env=small", "collector.num_envs=8", "collector.frames_per_batch=64", "collector.total_frames=256",
+    "collector.learning_starts=64", "optim.num_updates=4", "buffer.size=1000", "buffer.batch_size=16",
+    "eval.num_seeds=1", "eval.every_frames=100000", "eval.final_episodes=1", "logger=none",
+    "checkpoint.every_frames=100000", "env.episode_steps=20",
+]
+
+
+def cfg_for(*overrides: str):
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        return compose("dqn_train", overrides=[*TINY, *overrides])
+
+
+def test_registry_and_configs_agree():
+    assert available_losses() == sorted(LOSSES)
+    assert sorted(p.stem for p in Path(CONFIGS, "loss").glob("*.yaml")) == sorted(LOSSES)
+
+
+def test_env_overrides_without_plus():
+    cfg = cfg_for("env.num_uavs=16", "env.reward=paper")
+    config = make_env_config(cfg.env)
+    assert (config.num_uavs, config.num_antennas, config.reward, config.observation) == (16, 32, "paper", "map")
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        paper = make_env_config(compose("dqn_train", overrides=["env=paper", "env.reward=paper"]).env)
+    assert paper == make_env_config({})  # env=paper + the paper reward is exactly UAVEnvConfig.paper()
+
+
+@pytest.mark.parametrize("loss_name", LOSSES)
+@pytest.mark.parametrize("observation", ["map", "rss"])
+def test_smoke_update_moves_parameters_and_priorities(loss_name, observation):
+    """Collect a few hundred frames, run updates: finite loss, parameters move, priorities change."""
+    torch.manual_seed(0)
+    config = make_env_config({"num_uavs": 4, "num_antennas": 16, "floorplan": "open", "observation": observation,
+                              "episode_steps": 10, "reward": "coverage", "speed_kmh": 36.0})
+    env = make_env(config, 8, seed=0)
+    spec = env.base_env.full_action_spec_unbatched
+    actor = make_actor(config, make_qnet(config, dueling=loss_uses_dueling(loss_name)), spec)
+    policy, egreedy = make_exploration(actor, spec["agents", "action"], 1.0, 0.05, 100)
+    collector = make_collector(env, policy, frames_per_batch=160, total_frames=320)
+    rb = make_buffer(1000, 32, alpha=0.6, beta=0.4, on_disk=False, scratch_dir=None, seed=0)
+    loss = make_loss(loss_name, actor, env, {"name": loss_name, "gamma": 0.9, "loss_function": "l2"})
+    updater = SoftUpdate(loss, tau=0.1)
+    optimizer = make_optimizer("adam", loss.parameters(), 1e-3)
+    before = {k: v.clone() for k, v in loss.state_dict().items()}
+    for data in collector:
+        rb.extend(data.reshape(-1).select(*BUFFER_KEYS))
+        for _ in range(3):
+            sample = rb.sample()
+            old_priority = torch.as_tensor(rb.sampler._sum_tree[sample["index"]]).clone()
+            out = loss(sample)
+            assert torch.isfinite(out["loss"]), out["loss"]
+            optimizer.zero_grad()
+            out["loss"].backward()
+            optimizer.step()
+            updater.step()
+            rb.update_tensordict_priority(sample)
+            new_priority = torch.as_tensor(rb.sampler._sum_tree[sample["index"]])
+            assert not torch.allclose(old_priority, new_priority)
+            # proportional PER: priority = (td_error reduced over UAVs + eps) ** alpha, td_error >= 0
+            assert (sample["td_error"] >= 0).all()
+        egreedy.step(data.numel())
+    collector.shutdown()
+    after = loss.state_dict()
+    online = [k for k in before if k.startswith(("value_network_params", "local_value_network_params", "mixer_network_params"))
+              and not k.endswith("agent_id")]  # agent_id: the constant one-hot UAV index buffer
+    target = [k for k in before if k.startswith("target_")]
+    assert online and target
+    assert [k for k in online if torch.equal(before[k], after[k])] == []
+    assert any(not torch.equal(before[k], after[k]) for k in target)  # the soft update moved the target
+    assert egreedy.eps.item() == pytest.approx(0.05)  # 320 frames > 100 annealing frames
+
+
+@pytest.mark.parametrize("loss_name", LOSSES)
+def test_train_writes_run_folder(tmp_path, loss_name):
+    cfg = cfg_for(f"loss={loss_name}")
+    metrics = train(cfg, str(tmp_path), progress=False)
+    for name in ("config.yaml", "metrics.json", "checkpoint.pt", "learning_curve.png"):
+        assert (tmp_path / name).is_file(), name
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    for key in ("coverage_score", "fairness", "mean_sinr_db", "episode_reward", "crash_rate", "frames",
+                "train_time_s", "versions"):
+        assert key in saved, key
+    assert saved["frames"] == 256 and saved["updates"] == 4 * 4  # 4 batches of 64 frames, 4 updates each
+    assert 0.0 <= saved["coverage_score"] <= 1.0 and torch.isfinite(torch.tensor(saved["episode_reward"]))
+    assert saved["versions"]["torchrl"].startswith("0.15")
+    assert metrics["loss"] == loss_name
+
+
+def test_wandb_offline_logger(tmp_path):
+    train(cfg_for("logger=wandb", "collector.total_frames=64"), str(tmp_path), progress=False)
+    assert any((tmp_path / "wandb").glob("offline-run-*"))
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    overrides = ("buffer.on_disk=true", "collector.total_frames=320", "loss=double_dqn")
+    full = train(cfg_for(*overrides), str(tmp_path / "full"), progress=False)
+    part = train(cfg_for(*overrides), str(tmp_path / "part"), stop_after_batches=2, progress=False)
+    assert part == {"interrupted": True, "frames": 128}
+    resumed = train(cfg_for(*overrides, f"resume={tmp_path / 'part' / 'checkpoint.pt'}"), str(tmp_path / "part"),
+                    progress=False)
+    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
+    assert (a["frames"], a["updates"]) == (b["frames"], b["updates"]) == (320, 20)
+    for key in a["model"]:
+        assert torch.equal(a["model"][key], b["model"][key]), key
+    for key in a["loss"]:
+        assert torch.equal(a["loss"][key], b["loss"][key]), key
+    assert torch.equal(a["egreedy"]["eps"], b["egreedy"]["eps"])
+    assert full["coverage_score"] == resumed["coverage_score"]
+    assert full["episode_reward"] == resumed["episode_reward"]
+
+
+def test_resume_with_other_env_is_refused(tmp_path):
+    train(cfg_for(), str(tmp_path), progress=False)
+    with pytest.raises(ValueError, match=r"incompatible config \(env.num_uavs: checkpoint 8 vs now 6") as err:
+        train(cfg_for("env.num_uavs=6", f"resume={tmp_path / 'checkpoint.pt'}"), str(tmp_path), progress=False)
+    assert "\n" not in str(err.value)
+
+
+def test_load_policy(tmp_path):
+    cfg = cfg_for()
+    train(cfg, str(tmp_path), progress=False)
+    config = make_env_config(cfg.env)
+    env = UAVNavigationEnv(config, num_envs=3, seed=1)
+    policy = load_policy(str(tmp_path / "checkpoint.pt"), env)
+    td = policy(env.reset())
+    action = td["agents", "action"]
+    assert action.shape == (3, 8) and action.dtype == torch.long
+    assert int(action.min()) >= 0 and int(action.max()) < config.num_actions
+    env.step(td)  # the env accepts it
+    # greedy: the action is the argmax of the Q-values
+    assert torch.equal(action, td["agents", "action_value"].argmax(-1))
+    result = evaluate_policy(policy, config, seeds=[5])
+    assert 0.0 <= result["mean"]["coverage_score"] <= 1.0
+    other = UAVNavigationEnv(config.replace(num_uavs=5), num_envs=1, seed=0)
+    with pytest.raises(ValueError, match="incompatible env config .*num_uavs: checkpoint 8 vs env 5"):
+        load_policy(str(tmp_path / "checkpoint.pt"), other)
+    with pytest.raises(ValueError, match="does not exist"):
+        load_policy(str(tmp_path / "nope.pt"), env)
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["collector.total_frames=-5"], "collector.total_frames=-5: must be a positive integer"),
+        (["collector.frames_per_batch=60"], "must be a multiple of collector.num_envs=8"),
+        (["env.observation=camera"], "UAVEnvConfig.observation='camera'"),
+        (["env.action_mode=continuous"], "need action_mode=discrete"),
+        (["logger.backend=tensorboard"], "unknown logger 'tensorboard'"),
+    ],
+)
+def test_bad_input_one_line_error_nothing_written(tmp_path, overrides, message):
+    run = tmp_path / "run"
+    with pytest.raises(ValueError, match=message) as err:
+        train(cfg_for(*overrides), str(run), progress=False)
+    assert "\n" not in str(err.value)
+    assert not run.exists()
+
+
+def test_unknown_loss_or_preset_is_a_compose_error():
+    from hydra.errors import MissingConfigException
+
+    for bad in ("loss=sarsa", "env=huge", "logger=mlflow"):
+        with pytest.raises(MissingConfigException, match="Could not find"):
+            cfg_for(bad)
+    cfg = cfg_for()
+    with open_dict(cfg):
+        cfg.loss.name = "sarsa"
+    with pytest.raises(ValueError, match="unknown loss 'sarsa'; available"):
+        train(cfg, "/nonexistent/never", progress=False)
+
+
+class _Random(TensorDictModuleBase):
+    """Uniform random moves, reseeded per episode (the learning check's baseline)."""
+
+    in_keys, out_keys = [], [("agents", "action")]
+
+    def __init__(self, config):
+        super().__init__()
+        self.config, self.gen = config, torch.Generator()
+
+    def set_seed(self, seed):
+        self.gen.manual_seed(seed)
+
+    def forward(self, td):
+        shape = (*td.batch_size, self.config.num_uavs)
+        td.set(("agents", "action"), torch.randint(0, self.config.num_actions, shape, generator=self.gen))
+        return td
+
+
+@pytest.mark.slow
+def test_learning_check_small(tmp_path):
+    """env=small, the shipped defaults, <= 5 minutes on 2 cores: greedy coverage >= 1.5x random's."""
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        cfg = compose("dqn_train", overrides=["env=small", "logger=csv", "collector.total_frames=100000",
+                                              "eval.final_episodes=10"])
+    metrics = train(cfg, str(tmp_path), progress=False)
+    config = make_env_config(cfg.env)
+    seeds = metrics["eval_seeds"]
+    random_cov = evaluate_policy(_Random(config), config, seeds)["mean"]["coverage_score"]
+    print(f"learning check: DQN {metrics['coverage_score']:.4f} vs random {random_cov:.4f} "
+          f"({metrics['coverage_score'] / random_cov:.2f}x) in {metrics['train_time_s']:.0f} s")
+    assert metrics["train_time_s"] <= 300
+    assert metrics["coverage_score"] >= 1.5 * random_cov
