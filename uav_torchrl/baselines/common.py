@@ -36,7 +36,8 @@ class ZoneGraph:
 
     centres_m [M, 2]; neighbours [M, 4] long (N, E, S, W neighbour zone or -1 if a wall or the
     boundary is in the way); hops [M, M] float breadth-first distances (UNREACHABLE where none);
-    cover [M, M] bool: a UAV at the centre of zone c (with a working link) covers zone m.
+    cover [M, M] bool: a UAV at the centre of zone c (with a working link) covers zone m;
+    cover_window [M, O] long: the same as lists of zone indices (M = padding), O = window size.
     """
 
     grid_size: int
@@ -45,12 +46,13 @@ class ZoneGraph:
     neighbours: torch.Tensor
     hops: torch.Tensor
     cover: torch.Tensor
+    cover_window: torch.Tensor
     walls_m: torch.Tensor
 
     def to(self, device: torch.device | str) -> "ZoneGraph":
         return ZoneGraph(
             self.grid_size, self.zone_m, *(t.to(device) for t in (self.centres_m, self.neighbours, self.hops,
-                                                                  self.cover, self.walls_m))
+                                                                  self.cover, self.cover_window, self.walls_m))
         )
 
     @property
@@ -151,7 +153,8 @@ def _zone_graph(floorplan: str, area_m: float, grid_size: int, coverage_range_m:
     covers, zone = covering_mask(centres[:, None, :], torch.ones(g * g, 1, dtype=torch.bool), table)
     cover = torch.zeros(g * g, g * g + 1, dtype=torch.bool)
     cover.scatter_(1, zone[:, 0], covers[:, 0])
-    return ZoneGraph(g, zone_m, centres, neighbours, hops, cover[:, : g * g].contiguous(), walls_m)
+    window = torch.where(covers[:, 0], zone[:, 0], torch.full_like(zone[:, 0], g * g))
+    return ZoneGraph(g, zone_m, centres, neighbours, hops, cover[:, : g * g].contiguous(), window, walls_m)
 
 
 def zone_graph(config: UAVEnvConfig, device: torch.device | str = "cpu") -> ZoneGraph:

@@ -43,9 +43,12 @@ def placement_fitness(
     threshold = 10.0 ** ((config.sinr_threshold_db + link_margin_db) / 10.0)
     ok = (los_sinr(position, config) >= threshold) & (travel_m < 0.5 * UNREACHABLE)
     steps = float(config.episode_steps)
-    when = torch.where(graph.cover[zone] & ok[..., None], arrival[..., None], torch.full_like(arrival[..., None], steps))
-    first = when.amin(-2)  # [B, P, M]
-    return (steps - first).clamp_min(0.0).mean(-1) / steps
+    window = graph.cover_window[zone]  # [B, P, K, O] zone indices, M = padding
+    m = graph.num_zones
+    when = torch.where(ok, arrival, torch.full_like(arrival, steps))[..., None].expand(window.shape)
+    first = torch.full((b, p, m + 1), steps, device=genes_m.device, dtype=arrival.dtype)
+    first.scatter_reduce_(-1, window.reshape(b, p, -1), when.reshape(b, p, -1), "amin")
+    return (steps - first[..., :m]).clamp_min(0.0).mean(-1) / steps
 
 
 def breeder_mutation(genes: torch.Tensor, rate: float, range_m: float, generator: torch.Generator) -> torch.Tensor:

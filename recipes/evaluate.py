@@ -1,0 +1,162 @@
+"""Evaluate baselines (and a trained DQN) on the same held-out seeds; write CSV, JSON, Markdown and a plot.
+
+    python recipes/evaluate.py policies=[random,greedy,lloyd,evolutionary,frontier] seeds=5
+    python recipes/evaluate.py policies=[lloyd,dqn] checkpoint=outputs/.../checkpoint.pt env=small
+
+Outputs go to the Hydra run folder (printed at the end).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import platform
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+import hydra
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from hydra.core.hydra_config import HydraConfig  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from uav_torchrl.baselines import BASELINES, coverage_upper_bound, make_baseline  # noqa: E402
+from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
+from uav_torchrl.evaluation import METRIC_LABELS, METRICS, evaluate_policy, summarize  # noqa: E402
+
+
+def make_policy(name: str, env: UAVNavigationEnv, cfg: DictConfig):
+    """A baseline from the registry, or the trained DQN loaded from cfg.checkpoint."""
+    if name == "dqn":
+        if not cfg.checkpoint:
+            raise ValueError("policies contains dqn: pass checkpoint=PATH (a checkpoint written by recipes/dqn_train.py)")
+        try:
+            from uav_torchrl.training import load_policy
+        except ImportError as exc:
+            raise ImportError(
+                "policy dqn needs uav_torchrl.training.load_policy(checkpoint_path, env), which this install "
+                f"does not provide yet ({exc})"
+            ) from None
+        return load_policy(cfg.checkpoint, env)
+    options = OmegaConf.to_container(cfg.baseline_options, resolve=True).get(name, {})
+    if name not in BASELINES:
+        raise ValueError(f"unknown policy {name!r}; allowed: {sorted(BASELINES) + ['dqn']}")
+    return make_baseline(name, env, **options)
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("uav_torchrl", "torch", "torchrl", "tensordict", "hydra-core", "numpy", "matplotlib"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def markdown_table(summary: dict, bound: dict | None, level: float) -> str:
+    cols = ["coverage_score", "fairness", "mean_sinr_db", "crash_rate", "energy_m", "convergence_time_s"]
+    pct = int(round(level * 100))
+    head = "| policy | " + " | ".join(f"{c} (mean ± {pct} % CI)" for c in cols) + " |"
+    lines = [head, "|" + "---|" * (len(cols) + 1)]
+    for name, stats in summary.items():
+        cells = []
+        for c in cols:
+            s = stats[c]
+            digits = 3 if c in ("coverage_score", "fairness", "crash_rate") else 1
+            cells.append(f"{s['mean']:.{digits}f} ± {s['half_width']:.{digits}f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    if bound is not None:
+        lines.append(f"| upper bound (static greedy placement) | {bound['coverage_score']:.3f} |" + " |" * (len(cols) - 1))
+    return "\n".join(lines) + "\n"
+
+
+def plot(summary: dict, bound: dict | None, path: Path, level: float) -> None:
+    names = list(summary)
+    fig, axes = plt.subplots(2, 4, figsize=(16, 7.5))
+    colours = plt.cm.tab10.colors
+    for ax, metric in zip(axes.flat, METRICS):
+        means = [summary[n][metric]["mean"] for n in names]
+        errs = [0.0 if summary[n][metric]["half_width"] != summary[n][metric]["half_width"] else summary[n][metric]["half_width"]
+                for n in names]
+        ax.bar(range(len(names)), means, yerr=errs, capsize=4, color=[colours[i % 10] for i in range(len(names))])
+        ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
+        ax.set_ylabel(METRIC_LABELS[metric])
+        ax.set_xlabel("policy")
+        if metric == "coverage_score" and bound is not None:
+            ax.axhline(bound["coverage_score"], color="k", ls="--", lw=1, label="upper bound")
+            ax.legend(loc="upper left", fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle(f"Evaluation: mean over seeds with {int(round(level * 100))} % t confidence intervals")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+@hydra.main(config_path="../configs", config_name="evaluate", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.set_num_threads(int(cfg.threads))
+    out_dir = Path(HydraConfig.get().runtime.output_dir)
+    config = UAVEnvConfig.paper(**OmegaConf.to_container(cfg.env, resolve=True))
+    seeds = [int(cfg.seed_offset) + i for i in range(int(cfg.seeds))]
+    policies = list(cfg.policies)
+    env = UAVNavigationEnv(config, num_envs=1, device=cfg.device, seed=seeds[0])
+    built = {name: make_policy(name, env, cfg) for name in policies}  # fail early, before any episode
+
+    results, timings = {}, {}
+    bar = tqdm(total=len(policies) * len(seeds), desc="policies x seeds", unit="episode")
+    for name, policy in built.items():
+        bar.set_postfix_str(name)
+        start = time.perf_counter()
+        results[name] = evaluate_policy(policy, config, seeds, cfg.device, level=cfg.level,
+                                        on_episode=lambda seed, values: bar.update(1))
+        timings[name] = time.perf_counter() - start
+    bar.close()
+
+    bound = None
+    if cfg.upper_bound:
+        start = time.perf_counter()
+        bound = coverage_upper_bound(config, device=cfg.device, **OmegaConf.to_container(cfg.upper_bound_options))
+        timings["upper_bound"] = time.perf_counter() - start
+
+    summary = {name: summarize(r["per_seed"], cfg.level) for name, r in results.items()}
+    with open(out_dir / "evaluation.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["policy", "seed", *METRICS])
+        for name, r in results.items():
+            for i, seed in enumerate(r["seeds"]):
+                writer.writerow([name, seed, *(r["per_seed"][m][i] for m in METRICS)])
+    report = {
+        "policies": summary,
+        "per_seed": {name: r["per_seed"] for name, r in results.items()},
+        "seeds": seeds,
+        "confidence_level": cfg.level,
+        "upper_bound": None if bound is None else {
+            "coverage_score": bound["coverage_score"],
+            "link_free_coverage": bound["link_free_coverage"],
+            "round_scores": bound["round_scores"],
+            "positions_m": bound["positions_m"].tolist(),
+        },
+        "wall_time_s": timings,
+        "config": OmegaConf.to_container(cfg, resolve=True),
+        "env_config": config.to_dict(),
+        "versions": versions(),
+        "command": " ".join(sys.argv),
+    }
+    (out_dir / "evaluation.json").write_text(json.dumps(report, indent=2))
+    table = markdown_table(summary, bound, cfg.level)
+    (out_dir / "evaluation.md").write_text(table)
+    plot(summary, bound, out_dir / "evaluation.png", cfg.level)
+    print(table)
+    print("wall time (s):", {k: round(v, 1) for k, v in timings.items()})
+    print(f"wrote {out_dir}/evaluation.{{csv,json,md,png}}")
+
+
+if __name__ == "__main__":
+    main()
