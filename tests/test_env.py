@@ -135,6 +135,12 @@ def test_seeding_reproduces():
         assert_td_equal(a, b)
     assert not torch.equal(first[0]["agents", "position_m"], other[0]["agents", "position_m"])
     assert not torch.equal(first[-1]["agents", "sinr_db"], other[-1]["agents", "sinr_db"])
+    # re-seeding a used env replays the same episode
+    env = make_env(seed=8)
+    run(env, actions)
+    env.set_seed(7)
+    for a, b in zip(first, run(env, actions)):
+        assert_td_equal(a, b)
 
 
 def test_partial_reset_resets_only_the_flagged_scenarios():
