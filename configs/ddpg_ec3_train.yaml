@@ -16,6 +16,7 @@ collector:
   frames_per_batch: 256  # 8 env steps of the 32 scenarios per collection
   total_frames: 102400
   learning_starts: 4096
+  max_train_time_s: null # wall-clock budget: stop collecting after this many seconds (then checkpoint + final eval)
 
 buffer:
   size: 200000
@@ -44,6 +45,9 @@ exploration:             # Gaussian noise, std = sigma * (direction_std_rad, fra
   annealing_fraction: 0.8  # of the collected batches
   direction_std_rad: 3.141592653589793
   fraction_std: 0.5
+
+checkpoint:
+  every_frames: 25600
 
 eval:
   every_frames: 25600

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import time
 from typing import Any
 
@@ -65,7 +66,7 @@ def make_exploration(actor, action_spec, noise_cfg, annealing_batches: int):
         sigma_init=float(noise_cfg.sigma_init),
         sigma_end=float(noise_cfg.sigma_end),
         annealing_num_steps=max(1, int(annealing_batches)),
-        std=torch.tensor([float(noise_cfg.direction_std_rad), float(noise_cfg.fraction_std)]),
+        std=[float(noise_cfg.direction_std_rad), float(noise_cfg.fraction_std)],
         action_key=("agents", "action"),
         safe=True,  # project onto the action bounds after adding the noise
     )
@@ -149,6 +150,17 @@ def train(cfg: DictConfig, run_dir: str, *, progress: bool = True) -> dict:
                 os.path.join(run_dir, "checkpoint.pt"),
             )
 
+    # SIGINT / SIGTERM stop the run after the current batch (checkpoint and final evaluation still run)
+    stop, previous_handlers = {"flag": False}, {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous_handlers[sig] = signal.signal(sig, lambda *_: stop.update(flag=True))
+        except ValueError:  # not the main thread
+            pass
+    max_time_s = cfg.collector.get("max_train_time_s")
+    next_ckpt = cfg.checkpoint.every_frames
+    stopped_early = False
+
     timeit.erase()
     bar = tqdm(total=collector.total_frames, unit="frame", dynamic_ncols=True, disable=not progress)
     try:
@@ -220,11 +232,22 @@ def train(cfg: DictConfig, run_dir: str, *, progress: bool = True) -> dict:
                 if "eval/coverage_score" in metrics:
                     postfix["eval_cov"] = f"{metrics['eval/coverage_score']:.3f}"
                 bar.set_postfix(postfix)
+            if frames >= next_ckpt:
+                checkpoint()
+                next_ckpt += cfg.checkpoint.every_frames
+            over_budget = max_time_s is not None and time.perf_counter() - start > max_time_s
+            if stop["flag"] or over_budget:  # SIGINT / SIGTERM or the wall-clock budget: finish here
+                tqdm.write(f"stopping at {frames} frames ({'signal' if stop['flag'] else 'time budget'}); "
+                           "checkpoint and final evaluation follow")
+                stopped_early = True
+                break
         train_time_s = time.perf_counter() - start
         checkpoint()
     finally:
         bar.close()
         collector.shutdown()
+        for sig, handler in previous_handlers.items():
+            signal.signal(sig, handler)
 
     # ---- final greedy evaluation on held-out seeds
     final_seeds = [cfg.eval.final_seed_offset + i for i in range(cfg.eval.final_episodes)]
@@ -235,6 +258,7 @@ def train(cfg: DictConfig, run_dir: str, *, progress: bool = True) -> dict:
         "eval_seeds": final_seeds,
         "frames": frames,
         "updates": updates,
+        "stopped_early": stopped_early,
         "train_time_s": train_time_s,
         "frames_per_s": frames / max(train_time_s, 1e-9),
         "loss": ALGORITHM,

@@ -1,0 +1,169 @@
+"""DRL-EC3: the continuous action mode, the drl_ec3 reward and a smoke training run.
+
+Every assertion is against a hand computation or a geometric fact, not the code's own output.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from uav_torchrl.envs import UAVNavigationEnv
+from uav_torchrl.world import crosses_walls
+
+CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+_ENVS: dict[str, UAVNavigationEnv] = {}
+
+
+def continuous_env(floorplan: str) -> UAVNavigationEnv:
+    """One cached env per floor plan (building the coverage table is the slow part)."""
+    if floorplan not in _ENVS:
+        _ENVS[floorplan] = UAVNavigationEnv(
+            num_envs=8, num_uavs=6, num_antennas=4, floorplan=floorplan, action_mode="continuous",
+            start="random", speed_kmh=72.0, episode_steps=1000, seed=0,  # 20 m moves: > a zone (15.6 m)
+        )
+    return _ENVS[floorplan]
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(floorplan=st.sampled_from(["paper_hall", "maze"]), seed=st.integers(0, 2**31 - 1))
+def test_continuous_moves_never_cross_walls(floorplan, seed):
+    env = continuous_env(floorplan)
+    env.set_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    td = env.reset()
+    step_m = env.config.step_length_m
+    for _ in range(15):
+        u = torch.rand(8, 6, 2, generator=gen)
+        action = torch.stack([(2 * u[..., 0] - 1) * math.pi, u[..., 1]], -1)
+        before = td["agents", "position_m"].clone()
+        td["agents", "action"] = action
+        td = env.step(td)["next"]
+        after = td["agents", "position_m"]
+        # never through a wall, never outside the hall
+        assert not crosses_walls(before, after, env.walls_m).any()
+        assert ((after >= 0) & (after <= env.config.area_m)).all()
+        # either the full commanded displacement (by hand: fraction * step * (cos, sin)) or no move
+        target = before + (action[..., 1] * step_m)[..., None] * torch.stack(
+            [torch.cos(action[..., 0]), torch.sin(action[..., 0])], -1)
+        moved = torch.isclose(after, target, atol=1e-3).all(-1)
+        stayed = torch.isclose(after, before, atol=1e-6).all(-1)
+        assert (moved | stayed).all()
+        # a cancelled move is one whose segment leaves the hall or touches a wall
+        blocked = crosses_walls(before, target, env.walls_m) | ((target < 0) | (target > env.config.area_m)).any(-1)
+        assert torch.equal(td["agents", "crashed"], blocked)
+        assert stayed[blocked].all()
+
+
+def test_random_continuous_actions_do_hit_walls():
+    """The property above is not vacuous: in the maze, random 20 m moves are often cancelled."""
+    env = continuous_env("maze")
+    env.set_seed(1)
+    gen = torch.Generator().manual_seed(1)
+    td = env.reset()
+    crashes = 0
+    for _ in range(30):
+        u = torch.rand(8, 6, 2, generator=gen)
+        td["agents", "action"] = torch.stack([(2 * u[..., 0] - 1) * math.pi, u[..., 1]], -1)
+        td = env.step(td)["next"]
+        crashes += int(td["agents", "crashed"].sum())
+    assert crashes > 20
+
+
+def test_drl_ec3_reward_hand_computed():
+    """4 zones of 50 m (centres (25,25) (75,25) (25,75) (75,75)), R_c = 30 m, 40 m moves, no link gate.
+
+    slot 1: UAV0 at (5,25) flies west 40 m -> leaves the hall: cancelled, crash, hover energy 0.1;
+            UAV1 at (50,75) flies east 0.5 x 40 = 20 m -> (70,75), energy 0.1 + 0.5 = 0.6.
+            covered: zone 0 (UAV0, 20 m) and zone 3 (UAV1, 5 m); F = [1,0,0,1]; Jain = 4/(4*2) = 1/2;
+            covered fraction 1/2; mean energy 0.35; team = 0.25 / 0.35 = 5/7; rewards [5/7 - 1, 5/7].
+    slot 2: UAV0 hovers; UAV1 flies south 40 m -> (70,35): covers zone 1 (11.2 m), not zone 3 (40.3 m).
+            F = [2,1,0,1], r = F/2 = [1, .5, 0, .5]; Jain = 2^2 / (4 * 1.5) = 2/3; fraction 1/2;
+            mean energy (0.1 + 1.1)/2 = 0.6; team = (2/3 * 1/2) / 0.6 = 5/9.
+    """
+    env = UAVNavigationEnv(
+        num_envs=1, num_uavs=2, num_antennas=4, area_m=100.0, grid_size=2, floorplan="open",
+        coverage_range_m=30.0, sinr_threshold_db=-200.0, speed_kmh=144.0, action_mode="continuous",
+        reward="drl_ec3", seed=0,
+    )
+    assert env.config.step_length_m == pytest.approx(40.0)
+    td = env.reset()
+    env._state["position_m"] = torch.tensor([[[5.0, 25.0], [50.0, 75.0]]])
+    td["agents", "action"] = torch.tensor([[[math.pi, 1.0], [0.0, 0.5]]])
+    nxt = env.step(td)["next"]
+    assert nxt["agents", "crashed"].tolist() == [[True, False]]
+    torch.testing.assert_close(nxt["agents", "position_m"], torch.tensor([[[5.0, 25.0], [70.0, 75.0]]]))
+    torch.testing.assert_close(nxt["fairness"], torch.tensor([[0.5]]))
+    torch.testing.assert_close(nxt["coverage"], torch.tensor([[0.5]]))
+    torch.testing.assert_close(nxt["agents", "reward"].flatten(), torch.tensor([5 / 7 - 1, 5 / 7]))
+    torch.testing.assert_close(nxt["reward"], torch.tensor([[2 * 5 / 7 - 1]]))
+
+    nxt["agents", "action"] = torch.tensor([[[0.3, 0.0], [-math.pi / 2, 1.0]]])
+    nxt = env.step(nxt)["next"]
+    torch.testing.assert_close(nxt["agents", "position_m"], torch.tensor([[[5.0, 25.0], [70.0, 35.0]]]))
+    torch.testing.assert_close(nxt["fairness"], torch.tensor([[2 / 3]]))
+    torch.testing.assert_close(nxt["coverage_score"], torch.tensor([[0.5]]))
+    torch.testing.assert_close(nxt["agents", "reward"].flatten(), torch.tensor([5 / 9, 5 / 9]))
+
+
+def test_actor_maps_tanh_onto_the_action_bounds():
+    """Saturated pre-activations give the corners of the box: (+-pi, 0 or 1)."""
+    from uav_torchrl.ddpg import Ec3Actor, joint_displacement
+
+    actor = Ec3Actor(num_uavs=3)
+    with torch.no_grad():
+        last = actor.net[-1]
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([50.0, -50.0, -50.0, 50.0, 0.0, 0.0]))
+    out = actor(torch.zeros(4 * 3))
+    torch.testing.assert_close(out, torch.tensor([[math.pi, 0.0], [-math.pi, 1.0], [0.0, 0.5]]))
+    # the critic's action features: displacement in units of a full move
+    torch.testing.assert_close(joint_displacement(out), torch.tensor([0.0, 0.0, -1.0, 0.0, 0.5, 0.0]), atol=1e-6, rtol=0)
+
+
+def test_smoke_training_run(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from uav_torchrl.ddpg import load_drl_ec3_policy
+    from uav_torchrl.ddpg.train import train
+    from uav_torchrl.training import register_configs
+    from uav_torchrl.training.checkpoint import load_checkpoint
+
+    register_configs()
+    overrides = [
+        "logger=none", "num_threads=1", "collector.num_envs=8", "collector.frames_per_batch=64",
+        "collector.total_frames=512", "collector.learning_starts=128", "optim.num_updates=4",
+        "buffer.batch_size=64", "eval.every_frames=100000", "eval.final_episodes=1", "env.episode_steps=20",
+        "loss.tau=0.05",
+    ]
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        cfg = compose(config_name="ddpg_ec3_train", overrides=overrides)
+    metrics = train(cfg, str(tmp_path), progress=False)
+    assert metrics["updates"] == 4 * (512 - 128) // 64 + 4  # updates from the batch that reaches 128 frames on
+    assert math.isfinite(metrics["coverage_score"]) and 0 <= metrics["coverage_score"] <= 1
+    for name in ("config.yaml", "checkpoint.pt", "metrics.json", "learning_curve.png"):
+        assert (tmp_path / name).is_file()
+    ckpt = load_checkpoint(str(tmp_path / "checkpoint.pt"))
+    losses = ckpt["history"]["loss"]
+    assert losses and all(math.isfinite(h["loss_value"]) and math.isfinite(h["loss_actor"]) for h in losses)
+    # the targets start as copies of the online networks and move only towards them: a target
+    # that differs from its online network proves the online network moved
+    state = ckpt["loss"]
+    for net in ("actor", "value"):
+        online = {k: v for k, v in state.items() if k.startswith(f"{net}_network_params")}
+        assert online
+        moved = [not torch.equal(v, state["target_" + k]) for k, v in online.items()]
+        assert all(moved), net
+    # the deterministic actor of the checkpoint acts within the bounds
+    env = UAVNavigationEnv(**ckpt["env_config"], num_envs=3, seed=5)
+    policy = load_drl_ec3_policy(str(tmp_path / "checkpoint.pt"), env)
+    action = policy(env.reset())["agents", "action"]
+    assert action.shape == (3, 7, 2)
+    assert (action[..., 0].abs() <= math.pi).all() and ((action[..., 1] >= 0) & (action[..., 1] <= 1)).all()
+    with pytest.raises(ValueError, match="num_uavs"):
+        load_drl_ec3_policy(str(tmp_path / "checkpoint.pt"), UAVNavigationEnv(**{**ckpt["env_config"], "num_uavs": 3}))

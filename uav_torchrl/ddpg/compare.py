@@ -1,0 +1,72 @@
+"""DRL-EC3 against random and hover on the same seeds: ``python -m uav_torchrl.ddpg.compare CKPT``.
+
+Runs ``uav_torchrl.evaluation.evaluate_policy`` for the checkpoint's deterministic actor, the
+uniform random continuous policy and "hover" (every UAV stays at its random take-off point) on the
+same held-out seeds, in the checkpoint's env config, and prints a markdown table (mean and 95 % t
+CI of the coverage score, fairness, metres flown per UAV). ``--json PATH`` writes the results.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from uav_torchrl.ddpg import RandomContinuousPolicy, load_drl_ec3_policy
+from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
+from uav_torchrl.evaluation import evaluate_policy
+from uav_torchrl.training.checkpoint import load_checkpoint
+
+
+class HoverPolicy(TensorDictModuleBase):
+    """Every UAV stays where it took off (fraction 0)."""
+
+    in_keys = [("agents", "position_m")]
+    out_keys = [("agents", "action")]
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        shape = td.get(("agents", "position_m")).shape
+        td.set(("agents", "action"), torch.zeros(shape, device=td.device))
+        return td
+
+
+def compare(checkpoint: str, seeds: list[int]) -> dict[str, dict]:
+    config = UAVEnvConfig.paper(**load_checkpoint(checkpoint)["env_config"])
+    env = UAVNavigationEnv(config, num_envs=1, seed=0)
+    policies = {
+        "drl_ec3": load_drl_ec3_policy(checkpoint, env),
+        "random": RandomContinuousPolicy(env),
+        "hover": HoverPolicy(),
+    }
+    return {name: evaluate_policy(p, config, seeds)["summary"] for name, p in policies.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint")
+    parser.add_argument("--seeds", type=int, default=10, help="number of seeds (seed_offset + i)")
+    parser.add_argument("--seed-offset", type=int, default=300000)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    seeds = [args.seed_offset + i for i in range(args.seeds)]
+    result = compare(args.checkpoint, seeds)
+    print(f"{len(seeds)} seeds {seeds[0]}..{seeds[-1]}, mean [95 % CI]\n")
+    print("| policy | coverage score | fairness | metres flown per UAV | crashes per UAV-step |")
+    print("|---|---|---|---|---|")
+    for name, s in result.items():
+        cells = [f"{s[m]['mean']:.3f} [{s[m]['ci_low']:.3f}, {s[m]['ci_high']:.3f}]"
+                 for m in ("coverage_score", "fairness")]
+        cells.append(f"{s['energy_m']['mean']:.0f}")
+        cells.append(f"{s['crash_rate']['mean']:.3f}")
+        print(f"| {name} | " + " | ".join(cells) + " |")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"seeds": seeds, "summary": result}, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()
