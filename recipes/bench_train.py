@@ -1,0 +1,84 @@
+"""Benchmark the full DQN loop (collect + buffer + updates): frames/s, updates/s, time for the paper budget.
+
+    python recipes/bench_train.py                          # paper preset, shipped defaults, 12,800 frames
+    python recipes/bench_train.py --frames 25600 --threads 2
+    python recipes/bench_train.py -- loss=qmix env.observation=map   # extra Hydra overrides after --
+
+Runs ``uav_torchrl.training.train`` (the same loop as recipes/dqn_train.py) for a short budget with
+logging and periodic evaluation off, and prints the TorchRL ``timeit`` breakdown and the projected
+time to train the paper budget (250,000 frames) at the measured rates:
+    projected = warm-up frames / collect-only rate + remaining frames / full-loop rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+
+from uav_torchrl.training import register_configs, train
+
+CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=12_800, help="frames to run after learning starts")
+    parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: the config's)")
+    parser.add_argument("--budget", type=int, default=250_000, help="frames to project the training time for")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=small loss=vdn")
+    args = parser.parse_args()
+
+    register_configs()
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        cfg = compose("dqn_train", overrides=["logger=none", *args.overrides])
+    starts = cfg.collector.learning_starts
+    fpb = cfg.collector.frames_per_batch
+    warm = -(-starts // fpb) * fpb  # the collect-only batches before the first update
+    extra = [
+        f"collector.total_frames={warm + args.frames}", "eval.every_frames=100000000", "eval.num_seeds=1",
+        "eval.final_episodes=1", "checkpoint.every_frames=100000000",
+    ]
+    if args.threads is not None:
+        extra.append(f"num_threads={args.threads}")
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        cfg = compose("dqn_train", overrides=["logger=none", *args.overrides, *extra])
+    with tempfile.TemporaryDirectory() as run_dir:
+        metrics = train(cfg, run_dir, progress=False)
+    t = metrics["timers"]
+    loop_s = metrics["train_time_s"]
+    updates = metrics["updates"]
+    collect_fps = metrics["frames"] / t["collect"]
+    learn_frames = metrics["frames"] - warm
+    # time per learning frame = the loop's time minus the warm-up batches' collection
+    warm_s = warm / collect_fps
+    per_frame = (loop_s - warm_s) / max(learn_frames, 1)
+    projected = warm / collect_fps + (args.budget - warm) * per_frame
+    row = {
+        "env": f"K={cfg.env.num_uavs} Nt={cfg.env.num_antennas} obs={cfg.env.observation}",
+        "loss": cfg.loss.name,
+        "threads": cfg.num_threads,
+        "num_envs": cfg.collector.num_envs,
+        "frames_per_batch": fpb,
+        "updates_per_batch": cfg.optim.num_updates,
+        "batch_size": cfg.buffer.batch_size,
+        "frames": metrics["frames"],
+        "loop_frames_per_s": round(learn_frames / max(loop_s - warm_s, 1e-9), 1),
+        "collect_frames_per_s": round(collect_fps, 1),
+        "updates_per_s": round(updates / t.get("update", float("nan")), 1),
+        "projected_budget_min": round(projected / 60, 2),
+        "timers_s": {k: round(v, 2) for k, v in t.items()},
+    }
+    print(json.dumps(row, indent=2))
+    print(f"| {row['env']} | {row['loss']} | {row['threads']} | {row['num_envs']} | {fpb} | {row['updates_per_batch']} "
+          f"| {row['loop_frames_per_s']} | {row['collect_frames_per_s']} | {row['updates_per_s']} | "
+          f"{row['projected_budget_min']} |")
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("RL_WARNINGS", "False")
+    main()
