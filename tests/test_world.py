@@ -359,11 +359,6 @@ def test_a_wall_blocks_coverage(write_floorplan):
     assert _covered_set([(3.5 * z, 0.5 * z)], table)[0] == {r * 8 + c for c in (2, 3, 4) for r in (0, 1)}
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="coverage visibility is precomputed from the centre of the UAV's zone, not from the UAV: "
-    "near a wall's end the two differ (DESIGN.md section 4 defines it from the UAV)",
-)
 def test_wall_visibility_is_judged_from_the_uav_itself(write_floorplan):
     z = 12.5
     walls = load_floorplan(write_floorplan({"area_m": 100, "walls": [[50, 25, 50, 75]]}), 100.0).walls_m
@@ -397,3 +392,23 @@ def test_jain_fairness_hand_vectors():
     score = covered_slots.sum(0) / 4
     assert score.tolist() == [1.0, 0.5, 0.0]
     torch.testing.assert_close(jain_fairness(score), torch.tensor(1.5**2 / (3 * 1.25)))
+
+
+@pytest.mark.parametrize("name", ["paper_hall", "maze"])
+def test_coverage_matches_brute_force_line_of_sight(name):
+    """Every UAV against every zone centre, each segment tested against every wall (design section 4)."""
+    area, g, rc = 500.0, 32, 3 * 500.0 / 32
+    walls = load_floorplan(name, area).walls_m
+    table = coverage_table(walls, area, g, rc)
+    gen = torch.Generator().manual_seed(0)
+    position = torch.rand(64, 2, generator=gen) * area
+    # cluster half the UAVs around wall ends, where visibility varies inside a zone
+    ends = torch.cat([walls[:, :2], walls[:, 2:]])
+    position[:32] = (ends[torch.randint(len(ends), (32,), generator=gen)] + torch.randn(32, 2, generator=gen) * 8).clamp(0, area)
+    centres = zone_centres_m(area, g)
+    near = torch.linalg.vector_norm(position[:, None, :] - centres[None], dim=-1) <= rc
+    sees = ~crosses_walls(position[:, None, :].expand(-1, len(centres), -1), centres[None].expand(len(position), -1, -1), walls)
+    expected = near & sees
+    covers, zone = covering_mask(position, torch.ones(len(position), dtype=torch.bool), table)
+    got = torch.zeros(len(position), g * g + 1, dtype=torch.bool).scatter_(1, zone, covers)[:, : g * g]
+    assert torch.equal(got, expected)

@@ -41,7 +41,9 @@ def precoded_gains(
     gram: [..., NB, K, K]; serving: [..., K]. Only b = serving[j] is physical; other entries are 0
     for ZF/RZF and harmless for MRT. MRT: w_j = h_{b,j} / |h_{b,j}|. ZF / RZF over the UAVs that
     BS b serves, S_b: W = A^H (A A^H + alpha I)^-1 with A the rows h_{b,k}^H, k in S_b, then each
-    column normalised; ZF is alpha = 0. ``regularisation`` (alpha) broadcasts against [..., NB, K].
+    column normalised. ``regularisation`` (alpha, RZF only) broadcasts against [..., NB, K]. ZF
+    inverts the normalised Gram matrix with a machine-epsilon loading (sqrt(eps) if that is still
+    singular, e.g. for UAVs on the same spot), so it never returns NaN.
     """
     if beamformer == "mrt":
         diag = torch.diagonal(gram, dim1=-2, dim2=-1).real  # |h_{b,j}|^2, [..., NB, K]
@@ -52,9 +54,22 @@ def precoded_gains(
     bs_index = torch.arange(num_bs, device=gram.device)
     member = (serving.unsqueeze(-2) == bs_index[:, None]).to(gram.real.dtype)  # [..., NB, K]
     pair = member.unsqueeze(-1) * member.unsqueeze(-2)  # [..., NB, K, K]
-    # Gram restricted to S_b, with identity rows/columns elsewhere so the solve stays batched.
-    restricted = gram * pair + torch.diag_embed((1.0 - member) + member * regularisation)
-    q = torch.linalg.inv(restricted) * pair  # (G_SS + alpha I)^-1 embedded, zero outside S_b x S_b
+    if beamformer == "zf":
+        # invert the correlation matrix D^-1/2 G D^-1/2 (the ZF directions do not depend on the
+        # row scaling), loaded by machine epsilon so co-located UAVs give no NaN
+        scale = torch.rsqrt(torch.diagonal(gram, dim1=-2, dim2=-1).real.clamp_min(torch.finfo(member.dtype).tiny))
+        scale = scale * member + (1.0 - member)
+        outer = scale.unsqueeze(-1) * scale.unsqueeze(-2)
+        correlation = gram * outer * pair + torch.diag_embed(1.0 - member)
+        eps = torch.finfo(member.dtype).eps
+        q, info = torch.linalg.inv_ex(correlation + torch.diag_embed(member * eps))
+        if bool((info != 0).any()):  # numerically singular (UAVs on the same spot): load by sqrt(eps)
+            q = torch.linalg.inv(correlation + torch.diag_embed(member * eps**0.5))
+        q = q * outer * pair
+    else:
+        # Gram restricted to S_b, with identity rows/columns elsewhere so the solve stays batched
+        restricted = gram * pair + torch.diag_embed((1.0 - member) + member * regularisation)
+        q = torch.linalg.inv(restricted) * pair  # (G_SS + alpha I)^-1 embedded, zero outside S_b x S_b
     y = gram @ q  # [..., NB, K, K]: h_{b,k}^H (unnormalised w_j)
     norm_sq = (q.conj() * y).sum(-2).real  # |w_j|^2 = (Q^H G Q)_jj
     return y * torch.rsqrt(norm_sq.clamp_min(torch.finfo(norm_sq.dtype).tiny)).unsqueeze(-2) * member.unsqueeze(-2)

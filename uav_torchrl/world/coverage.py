@@ -2,34 +2,45 @@
 
 Zone m is covered at a slot iff some UAV with a working link (SINR >= threshold) is within
 horizontal distance R_c of the zone centre and no wall cuts the line between them. Zones are
-indexed m = row * G + column, row the y zone and column the x zone. Visibility is precomputed once
-per floor plan from the centre of the UAV's own zone (exact when walls run along zone borders,
-as in the built-in plans), and only the zones in a window of radius R_c around each UAV are
-examined, so a step costs B * K * window, not B * K * M.
+indexed m = row * G + column, row the y zone and column the x zone.
+
+Only the zones in a window of radius R_c around each UAV are examined, so a step costs
+B * K * window, not B * K * M. Visibility is precomputed once per floor plan for each (UAV zone,
+window zone) pair: where it is the same from every point of the UAV's zone (no wall and no
+shadow edge of a wall end passes through that zone's interior) the table holds it; the few
+remaining "ambiguous" pairs are tested exactly, segment against walls, at every step.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import torch
 
-from uav_torchrl.world.motion import crosses_walls
+from uav_torchrl.world.motion import crosses_walls, segments_intersect
 
 
 @dataclass(frozen=True)
 class CoverageTable:
-    """Static, per-floor-plan data. offsets [O, 2] (d_column, d_row) in zones; visible [M, O] bool."""
+    """Static, per-floor-plan data. offsets [O, 2] (d_column, d_row) in zones; visible and
+    ambiguous [M, O] bool (visibility from the centre of the UAV's zone; whether it can differ
+    elsewhere in that zone); walls_m [W, 4]."""
 
     grid_size: int
     zone_m: float
     coverage_range_m: float
     offsets: torch.Tensor
     visible: torch.Tensor
+    ambiguous: torch.Tensor
+    walls_m: torch.Tensor
 
     def to(self, device: torch.device | str) -> "CoverageTable":
-        return CoverageTable(self.grid_size, self.zone_m, self.coverage_range_m, self.offsets.to(device), self.visible.to(device))
+        return CoverageTable(
+            self.grid_size, self.zone_m, self.coverage_range_m, self.offsets.to(device), self.visible.to(device),
+            self.ambiguous.to(device), self.walls_m.to(device),
+        )
 
 
 def zone_centres_m(area_m: float, grid_size: int) -> torch.Tensor:
@@ -47,7 +58,14 @@ def zone_of(position_m: torch.Tensor, zone_m: float, grid_size: int) -> tuple[to
 
 
 def coverage_table(walls_m: torch.Tensor, area_m: float, grid_size: int, coverage_range_m: float) -> CoverageTable:
-    """Precompute the window offsets that can fall within R_c and their wall visibility."""
+    """Precompute the window offsets that can fall within R_c and their wall visibility (cached)."""
+    key = (tuple(map(tuple, walls_m.tolist())), float(area_m), int(grid_size), float(coverage_range_m))
+    return _coverage_table(*key)
+
+
+@functools.lru_cache(maxsize=32)
+def _coverage_table(walls: tuple, area_m: float, grid_size: int, coverage_range_m: float) -> CoverageTable:
+    walls_m = torch.tensor(walls, dtype=torch.float32).reshape(-1, 4)
     zone_m = area_m / grid_size
     radius = min(grid_size - 1, int(math.ceil(coverage_range_m / zone_m + 0.5)))
     d = torch.arange(-radius, radius + 1)
@@ -62,7 +80,41 @@ def coverage_table(walls_m: torch.Tensor, area_m: float, grid_size: int, coverag
     inside = (tcol >= 0) & (tcol < grid_size) & (trow >= 0) & (trow < grid_size)
     target = (torch.stack([tcol, trow], -1).float() + 0.5) * zone_m
     blocked = crosses_walls(centres[:, None, :].expand_as(target), target, walls_m)
-    return CoverageTable(grid_size, zone_m, float(coverage_range_m), offsets, inside & ~blocked)
+    ambiguous = inside & _visibility_may_vary(walls_m, centres, target, zone_m, area_m)
+    return CoverageTable(grid_size, zone_m, float(coverage_range_m), offsets, inside & ~blocked, ambiguous, walls_m)
+
+
+def _segments_meet_square(start: torch.Tensor, end: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    """Whether segments [..., 2] meet the closed axis-aligned squares [lo, hi] ([..., 2] each)."""
+    corners = [lo, torch.stack([hi[..., 0], lo[..., 1]], -1), hi, torch.stack([lo[..., 0], hi[..., 1]], -1)]
+    hit = ((start >= lo) & (start <= hi)).all(-1)
+    for a, b in zip(corners, corners[1:] + corners[:1]):
+        hit = hit | segments_intersect(start, end, a, b)
+    return hit
+
+
+def _visibility_may_vary(walls_m, centres, target, zone_m, area_m) -> torch.Tensor:
+    """[M, O]: can visibility of window zone centre ``target`` differ between points of zone m?
+
+    The points of a zone from which a wall hides a target form the wall's shadow, bounded by the
+    wall and by the two rays from its ends away from the target. Visibility is uniform over the
+    zone's interior unless one of these boundaries enters it (tested against the zone shrunk by
+    1e-4 of its width, so walls and rays running along zone borders do not count).
+    """
+    m, o = target.shape[:2]
+    if walls_m.shape[0] == 0:
+        return torch.zeros(m, o, dtype=torch.bool)
+    shrink = 1e-4 * zone_m
+    lo = centres - 0.5 * zone_m + shrink  # [M, 2]
+    hi = centres + 0.5 * zone_m - shrink
+    wall_inside = _segments_meet_square(
+        walls_m[:, None, :2], walls_m[:, None, 2:], lo[None], hi[None]
+    ).any(0)  # [M]: a wall passes through the zone's interior
+    ends = torch.cat([walls_m[:, :2], walls_m[:, 2:]])  # [E, 2]
+    away = ends[:, None, None, :] - target[None]  # [E, M, O, 2]
+    far = ends[:, None, None, :] + away * (4.0 * area_m / torch.linalg.vector_norm(away, dim=-1, keepdim=True).clamp_min(1e-9))
+    ray_inside = _segments_meet_square(ends[:, None, None, :].expand_as(far), far, lo[None, :, None], hi[None, :, None])
+    return wall_inside[:, None] | ray_inside.any(0)
 
 
 def covering_mask(position_m: torch.Tensor, link_ok: torch.Tensor, table: CoverageTable) -> tuple[torch.Tensor, torch.Tensor]:
@@ -78,7 +130,13 @@ def covering_mask(position_m: torch.Tensor, link_ok: torch.Tensor, table: Covera
     fy = (row.to(position_m.dtype) + 0.5) * z - position_m[..., 1]
     offsets_m = table.offsets.to(position_m.dtype) * z
     dist_sq = (offsets_m[:, 0] + fx[..., None]).square() + (offsets_m[:, 1] + fy[..., None]).square()
-    covers = table.visible[own] & (dist_sq <= table.coverage_range_m**2) & link_ok[..., None]
+    visible = table.visible[own]
+    exact = table.ambiguous[own].nonzero(as_tuple=True)  # the few pairs whose visibility needs a test
+    if exact[0].numel():
+        uav = position_m[exact[:-1]]
+        target = uav + torch.stack([offsets_m[exact[-1], 0] + fx[exact[:-1]], offsets_m[exact[-1], 1] + fy[exact[:-1]]], -1)
+        visible = visible.index_put(exact, ~crosses_walls(uav, target, table.walls_m))
+    covers = visible & (dist_sq <= table.coverage_range_m**2) & link_ok[..., None]
     zone = own[..., None] + (table.offsets[:, 1] * g + table.offsets[:, 0])
     return covers, torch.where(covers, zone, g * g)
 
