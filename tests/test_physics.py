@@ -348,6 +348,25 @@ def test_monte_carlo_mrt_interference_under_rich_scattering():
         assert per_antenna.item() == pytest.approx(1.0, rel=0.05)
 
 
+def test_mrt_interference_under_iid_fading_is_beta():
+    """With i.i.d. Rayleigh fading h ~ CN(0, beta I), the MRT beam w_j = h_j / |h_j| is independent
+    of h_k and unit norm, so E|h_k^H w_j|^2 = beta_k exactly: the precoder and received-power code
+    must reproduce it (the channel itself comes from the Gaussian draw here, not the angle model)."""
+    n, nt = 20000, 32
+    g = torch.Generator().manual_seed(11)
+    beta = torch.tensor([2e-9, 5e-12], dtype=torch.float64)
+    h = torch.complex(torch.randn(n, 2, nt, generator=g, dtype=torch.float64),
+                      torch.randn(n, 2, nt, generator=g, dtype=torch.float64)) * (beta[:, None] / 2).sqrt()
+    serving = torch.zeros(n, 2, dtype=torch.long)
+    y = physics.precoded_gains(physics.gram_matrices(h[:, None]), serving, "mrt")
+    received = physics.received_power_matrix_w(y, serving, torch.ones(n, 2, dtype=torch.float64))
+    # interference of beam 1 at UAV 0 and of beam 0 at UAV 1, normalised by the victim's beta
+    assert (received[:, 0, 1].mean() / beta[0]).item() == pytest.approx(1.0, rel=0.03)
+    assert (received[:, 1, 0].mean() / beta[1]).item() == pytest.approx(1.0, rel=0.03)
+    # and the MRT signal power is E|h|^2 = Nt beta (array gain Nt)
+    assert (received[:, 0, 0].mean() / (nt * beta[0])).item() == pytest.approx(1.0, rel=0.02)
+
+
 def test_los_to_scattered_power_ratio_is_kappa():
     n, nt, kappa_db = 6000, 32, 6.0
     kappa = 10 ** (kappa_db / 10)
