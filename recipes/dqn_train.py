@@ -28,14 +28,15 @@ def main(cfg: DictConfig) -> None:
     if cfg.get("resume"):  # continue the same run in the checkpoint's folder
         path = cfg.resume
         run_dir = path if os.path.isdir(path) else os.path.dirname(os.path.abspath(path))
+    fresh = HydraConfig.get().runtime.output_dir
     try:
         metrics = train(cfg, run_dir)
     except ValueError as exc:
-        fresh = HydraConfig.get().runtime.output_dir
-        if os.path.isdir(fresh) and not os.listdir(fresh):
-            os.rmdir(fresh)
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
+    finally:  # on error, or when resume wrote into the checkpoint's folder, drop Hydra's empty folder
+        if os.path.isdir(fresh) and not os.listdir(fresh):
+            os.rmdir(fresh)
     if not metrics.get("interrupted"):
         print(f"coverage_score={metrics['coverage_score']:.4f} fairness={metrics['fairness']:.4f} "
               f"episode_reward={metrics['episode_reward']:.4g} train_time_s={metrics['train_time_s']:.0f} -> {run_dir}")
