@@ -1,0 +1,46 @@
+# python recipes/fig2a_coverage_vs_range.py [seeds=3] [quick=true] [checkpoint=PATH] [drl_ec3_checkpoint=PATH]
+# Paper Fig. 2(a): coverage score vs coverage range R_c (in zone widths of 15.625 m) for the DQN,
+# every baseline, DRL-EC3 and the coverage upper bound. The DQN is trained once per seed at the
+# env's default R_c = 3 zone widths (or loaded from checkpoint=) and evaluated at every range;
+# the baselines are rebuilt for each range (their planners use R_c).
+seeds: 3                 # replicates: training seed i and held-out episode seeds of replicate i
+episodes_per_seed: 2     # greedy evaluation episodes per replicate and point
+train_seed_offset: 0
+eval_seed_offset: 300000
+quick: false
+threads: 1               # torch.set_num_threads (1 is fastest on the shared 2-core machine)
+cache_dir: outputs/figures/cache   # trained checkpoints, keyed by the hash of their training config
+
+env: {}                  # UAVEnvConfig overrides (paper preset when empty), for training and evaluation
+checkpoint: null         # DQN checkpoint(s) (path or list, one per seed) instead of training
+dqn:
+  overrides: []          # Hydra overrides of configs/dqn_train.yaml (default: its full paper budget)
+drl_ec3_checkpoint: null # DRL-EC3 checkpoint(s) trained on this env with action_mode=continuous
+drl_ec3:
+  train: true            # train DRL-EC3 on this env when no checkpoint is given (cached)
+  overrides: [collector.max_train_time_s=1800, collector.total_frames=250000, eval.every_frames=1000000000, eval.final_episodes=2]
+
+ranges_zones: [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
+policies: [dqn, random, greedy, lloyd, evolutionary, frontier]
+upper_bound: true
+upper_bound_options: {rounds: 3, link_draws: 4}
+
+quick_profile:
+  seeds: 1
+  episodes_per_seed: 1
+  env: {episode_steps: 30}
+  ranges_zones: [1.0, 2.5, 4.0]
+  dqn:
+    overrides: [collector.num_envs=8, collector.frames_per_batch=160, collector.total_frames=480,
+                collector.learning_starts=160, optim.num_updates=2, eval.every_frames=1000000000,
+                eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=2000]
+  drl_ec3:
+    train: false
+  upper_bound_options: {rounds: 1, link_draws: 1}
+
+hydra:
+  run:
+    dir: outputs/figures/fig2a_coverage_vs_range/${now:%Y-%m-%d_%H-%M-%S}
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,33 @@
+# python recipes/fig2b_reward_vs_epoch.py [seeds=3] [quick=true] [checkpoint=[a.pt,b.pt,...]]
+# Paper Fig. 2(b): accumulated reward (the return of one training episode, sum over its T slots
+# of the team reward) vs epoch (one epoch = one training episode of one scenario; the collector
+# runs num_envs scenarios in parallel, so the curve has a point every num_envs epochs).
+# Reads the training history stored in each checkpoint: the same DQN runs as fig2a / fig2c /
+# fig3a (same training overrides -> same cache entry, trained once).
+seeds: 3
+train_seed_offset: 0
+eval_seed_offset: 300000
+quick: false
+threads: 1
+cache_dir: outputs/figures/cache
+
+env: {}
+checkpoint: null         # DQN checkpoint(s), one per seed, instead of training
+dqn:
+  overrides: []
+paper_knee_epoch: 300    # the paper: "the curve grows slowly as the epoch is more than 300"
+
+quick_profile:
+  seeds: 1
+  env: {episode_steps: 30}
+  dqn:
+    overrides: [collector.num_envs=8, collector.frames_per_batch=80, collector.total_frames=960,
+                collector.learning_starts=160, optim.num_updates=2, eval.every_frames=480,
+                eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=2000]
+
+hydra:
+  run:
+    dir: outputs/figures/fig2b_reward_vs_epoch/${now:%Y-%m-%d_%H-%M-%S}
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,116 @@
+"""Paper Fig. 2(a): coverage score vs coverage range, every method, with the upper bound.
+
+    python recipes/fig2a_coverage_vs_range.py                         # full fidelity (trains the DQN, DRL-EC3)
+    python recipes/fig2a_coverage_vs_range.py seeds=3 quick=true hydra.run.dir=/tmp/fig2a
+    python recipes/fig2a_coverage_vs_range.py checkpoint=[a.pt,b.pt,c.pt] drl_ec3_checkpoint=ec3.pt
+
+Writes fig2a_coverage_vs_range.{png,csv,json} into the run folder. CSV: one row per method and
+range: method, range_zones, range_m, coverage_mean, coverage_ci_low, coverage_ci_high, n,
+fairness_mean, per-seed values.
+"""
+
+from __future__ import annotations
+
+import time
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from uav_torchrl import figures as F
+
+NAME = "fig2a_coverage_vs_range"
+
+
+@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    start = time.perf_counter()
+    run_dir = F.run_dir_of_hydra()
+    cfg = F.resolve(cfg)
+    reps = F.replicates(cfg)
+    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    policies = list(cfg.policies)
+    overrides = F.env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
+
+    dqn_ckpts = F.dqn_checkpoints(cfg.checkpoint, overrides, reps, cfg.cache_dir) if "dqn" in policies else None
+    base = F.base_env_config(cfg, dqn_ckpts[0] if dqn_ckpts else None)
+    ec3_ckpts, ec3_status = F.ddpg_checkpoints(cfg, base_fields(base, env_cfg), reps, cfg.cache_dir)
+    if ec3_ckpts:
+        policies.append("drl_ec3")
+    print(f"DRL-EC3: {ec3_status}")
+
+    from uav_torchrl.baselines import coverage_upper_bound, make_baseline
+    from uav_torchrl.envs import UAVNavigationEnv
+
+    zone = base.zone_m
+    per_point: dict[str, list[list[dict]]] = {p: [] for p in policies}
+    bound: list[list[float]] = []
+    for r in cfg.ranges_zones:
+        config = base.replace(coverage_range_m=float(r) * zone)
+        for name in policies:
+            values = []
+            for rep in reps:
+                if name == "dqn":
+                    policy = F.load_dqn(dqn_ckpts[rep["index"]], config)
+                    econf = config
+                elif name == "drl_ec3":
+                    econf = config.replace(action_mode="continuous")
+                    policy = F.load_ddpg(ec3_ckpts[rep["index"]], config)
+                else:
+                    econf = config
+                    policy = make_baseline(name, UAVNavigationEnv(config, num_envs=1, seed=rep["eval_seeds"][0]))
+                values.append(F.evaluate(policy, econf, rep["eval_seeds"]))
+            per_point[name].append(values)
+            print(f"R_c={r:.2f} zones {name:13s} coverage={F.band(v['coverage_score'] for v in values)['mean']:.3f}")
+        if cfg.upper_bound:
+            opts = OmegaConf.to_container(cfg.upper_bound_options, resolve=True)
+            bound.append([coverage_upper_bound(config, seed=rep["eval_seeds"][0], **opts)["coverage_score"] for rep in reps])
+
+    # ---- CSV rows and plot
+    rows, summary = [], {}
+    plt = F.apply_style()
+    fig, ax = plt.subplots(figsize=(6.2, 4.2))
+    x = [float(r) for r in cfg.ranges_zones]
+    series = [(p, [[v["coverage_score"] for v in vals] for vals in per_point[p]],
+               [[v["fairness"] for v in vals] for vals in per_point[p]]) for p in policies]
+    if bound:
+        series.append(("upper_bound", bound, [[None] * len(b) for b in bound]))
+    for name, cov, fair in series:
+        stats = [F.band(c) for c in cov]
+        style = F.series_style(name)
+        if name == "upper_bound":
+            style.update(linestyle="--", marker=None)
+        F.plot_band(ax, x, stats, style)
+        summary[name] = {"coverage_mean": [s["mean"] for s in stats],
+                         "monotone_violations": F.monotone_violations([s["mean"] for s in stats], True, 0.005),
+                         "roughness": F.roughness([s["mean"] for s in stats])}
+        for xi, s, c, f in zip(x, stats, cov, fair):
+            rows.append({"method": name, "range_zones": xi, "range_m": xi * zone, "coverage_mean": s["mean"],
+                         "coverage_ci_low": s["ci_low"], "coverage_ci_high": s["ci_high"], "n": s["n"],
+                         "fairness_mean": F.band(f)["mean"] if f and f[0] is not None else None,
+                         "per_seed": ";".join(f"{v:.5f}" for v in c)})
+    ax.axvspan(2.4, 3.1, color="0.85", alpha=0.5, lw=0, label="paper: DRL-JSAC best (2.4-3.1)")
+    ax.set_xlabel(f"coverage range $R_c$ ({F.ZONE_UNIT}; 1 = {zone:.3f} m)")
+    ax.set_ylabel("coverage score (mean over zones of $F_m/T$)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"Fig. 2(a): coverage vs range, K={base.num_uavs}, {F.band_note(len(reps))}")
+    ax.legend(loc="upper left", ncol=1, framealpha=0.9)
+    if not ec3_ckpts:
+        ax.text(0.99, 0.02, f"DRL-EC3 {ec3_status}", transform=ax.transAxes, ha="right", va="bottom", fontsize=7)
+    paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start,
+                            columns=["method", "range_zones", "range_m", "coverage_mean", "coverage_ci_low",
+                                     "coverage_ci_high", "n", "fairness_mean", "per_seed"],
+                            env_config=base.to_dict(), dqn_checkpoints=dqn_ckpts, drl_ec3_checkpoints=ec3_ckpts,
+                            drl_ec3_status=ec3_status, summary=summary)
+    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
+
+
+def base_fields(base, env_cfg: dict) -> dict:
+    """The UAVEnvConfig fields of the DQN's env that DRL-EC3 must share (the geometry and radio)."""
+    keep = ("num_uavs", "num_antennas", "num_bs", "area_m", "grid_size", "floorplan", "speed_kmh",
+            "decision_interval_s", "episode_steps", "coverage_range_m", "observation", "start")
+    fields = base.to_dict()
+    return {**{k: fields[k] for k in keep}, **{k: v for k, v in env_cfg.items() if k in keep}}
+
+
+if __name__ == "__main__":
+    main()

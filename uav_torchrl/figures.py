@@ -1,0 +1,370 @@
+"""Shared helpers of the figure recipes (recipes/fig*.py, recipes/ablation_losses.py).
+
+What every figure recipe does the same way lives here:
+
+- ``resolve(cfg)``: ``quick=true`` merges the recipe's ``quick_profile`` block over its config
+  (tiny budgets, few points, one seed); ``threads`` sets ``torch.set_num_threads``.
+- ``replicates(cfg)``: one replicate per seed. Replicate i trains (or reuses) DQN number i and
+  evaluates every policy on the held-out episode seeds of replicate i, so the 95 % band of a
+  figure is over independent replicates of the whole pipeline (training and evaluation).
+- ``dqn_checkpoints`` / ``ddpg_checkpoints``: checkpoints given on the command line are used as
+  they are (cycled if fewer than the seeds); otherwise the DQN (recipes/dqn_train.py's
+  ``train``) or DRL-EC3 (``uav_torchrl.ddpg.train.train``) is trained into a cache folder keyed by
+  a hash of its resolved training config, so figures that need the same DQN train it once.
+- ``apply_style`` / ``SERIES`` / ``plot_band``: mean lines with 95 % t bands, one colour, marker
+  and line style per method (Okabe-Ito palette, distinguishable in greyscale print).
+- ``write_outputs``: ``<name>.png``, ``<name>.csv`` (the plotted numbers) and ``<name>.json``
+  (resolved config, seeds, checkpoints, package versions, wall time, recipe summary).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
+from uav_torchrl.evaluation import evaluate_policy, mean_ci
+
+CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+ZONE_UNIT = "zone widths"
+
+# ------------------------------------------------------------------ config
+
+
+def resolve(cfg: DictConfig) -> DictConfig:
+    """The recipe config with ``quick_profile`` merged over it when ``quick=true``; sets threads."""
+    cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    if cfg.get("quick"):
+        profile = cfg.get("quick_profile") or {}
+        cfg = OmegaConf.merge(cfg, profile)
+    torch.set_num_threads(int(cfg.get("threads", 1)))
+    if int(cfg.seeds) < 1:
+        raise ValueError(f"seeds={cfg.seeds}: must be >= 1")
+    return cfg
+
+
+def replicates(cfg: DictConfig) -> list[dict[str, Any]]:
+    """[{"index": i, "train_seed": s_i, "eval_seeds": [...]}] for i < cfg.seeds.
+
+    Training seeds are ``train_seed_offset + i``; evaluation seeds ``eval_seed_offset + 1000 i + j``
+    for j < ``episodes_per_seed``, disjoint from the training seeds and from the training loop's
+    own held-out seeds (100000+ and 200000+).
+    """
+    n, per = int(cfg.seeds), int(cfg.get("episodes_per_seed", 1))
+    t0, e0 = int(cfg.get("train_seed_offset", 0)), int(cfg.get("eval_seed_offset", 300000))
+    return [{"index": i, "train_seed": t0 + i, "eval_seeds": [e0 + 1000 * i + j for j in range(per)]} for i in range(n)]
+
+
+def env_overrides(env: Mapping[str, Any] | None) -> list[str]:
+    """Hydra override strings ``env.<field>=<value>`` for UAVEnvConfig fields."""
+    out = []
+    for key, value in dict(env or {}).items():
+        out.append(f"env.{key}={json.dumps(value) if isinstance(value, str) else value}")
+    return out
+
+
+def base_env_config(cfg: DictConfig, checkpoint: str | None = None) -> UAVEnvConfig:
+    """The env the figure evaluates in: the DQN checkpoint's env when there is one, else ``paper(**cfg.env)``."""
+    if checkpoint:
+        from uav_torchrl.training import load_checkpoint
+
+        return UAVEnvConfig(**load_checkpoint(checkpoint)["env_config"])
+    return UAVEnvConfig.paper(**OmegaConf.to_container(cfg.get("env") or {}, resolve=True))
+
+
+# ------------------------------------------------------------------ checkpoints (given or trained once)
+
+
+def _compose(config_name: str, overrides: Sequence[str]) -> DictConfig:
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from uav_torchrl.training import register_configs
+
+    register_configs()
+    # compose inside a recipe that runs under @hydra.main: use a private Hydra instance
+    saved = None
+    gh = GlobalHydra.instance()
+    if gh.is_initialized():
+        saved = gh.hydra
+        gh.clear()
+    try:
+        with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+            cfg = compose(config_name, overrides=list(overrides))
+    finally:
+        if saved is not None:
+            GlobalHydra.instance().clear()
+            GlobalHydra.instance().initialize(saved)
+    return OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+
+
+def _key(cfg: DictConfig) -> str:
+    text = json.dumps(OmegaConf.to_container(cfg, resolve=True), sort_keys=True, default=str)
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def _as_list(value: Any) -> list[str]:
+    if value is None:
+        return []
+    if isinstance(value, str):
+        return [value] if value else []
+    return [str(v) for v in value]
+
+
+def train_dqn(overrides: Sequence[str], seed: int, cache_dir: str, log=print) -> str:
+    """Train the DQN of ``configs/dqn_train.yaml`` + overrides with ``seed``, or reuse the cached run.
+
+    The run folder is ``<cache_dir>/dqn_<hash of the resolved training config>``; a folder with
+    metrics.json and checkpoint.pt is reused. Returns the checkpoint path.
+    """
+    from uav_torchrl.training import train
+
+    cfg = _compose("dqn_train", ["logger=none", *overrides, f"seed={seed}"])
+    run_dir = os.path.join(cache_dir, f"dqn_{_key(cfg)}")
+    ckpt = os.path.join(run_dir, "checkpoint.pt")
+    if os.path.isfile(ckpt) and os.path.isfile(os.path.join(run_dir, "metrics.json")):
+        log(f"reusing DQN {run_dir} (seed {seed})")
+        return ckpt
+    log(f"training DQN seed {seed} -> {run_dir} ({cfg.collector.total_frames} frames, {' '.join(overrides)})")
+    start = time.perf_counter()
+    train(cfg, run_dir, progress=False)
+    log(f"  trained in {time.perf_counter() - start:.0f} s")
+    return ckpt
+
+
+def dqn_checkpoints(given: Any, overrides: Sequence[str], reps: list[dict], cache_dir: str, log=print) -> list[str]:
+    """One DQN checkpoint per replicate: the given ones (cycled) or trained / reused from the cache."""
+    paths = _as_list(given)
+    if paths:
+        for p in paths:
+            if not os.path.exists(p):
+                raise ValueError(f"checkpoint {p!r} does not exist")
+        return [paths[r["index"] % len(paths)] for r in reps]
+    return [train_dqn(overrides, r["train_seed"], cache_dir, log) for r in reps]
+
+
+def train_ddpg(overrides: Sequence[str], seed: int, cache_dir: str, log=print) -> str:
+    """Train DRL-EC3 (configs/ddpg_ec3_train.yaml + overrides) or reuse the cached run; the checkpoint path."""
+    from uav_torchrl.ddpg.train import train
+
+    cfg = _compose("ddpg_ec3_train", ["logger=none", *overrides, f"seed={seed}"])
+    run_dir = os.path.join(cache_dir, f"ddpg_{_key(cfg)}")
+    ckpt = os.path.join(run_dir, "checkpoint.pt")
+    if os.path.isfile(ckpt) and os.path.isfile(os.path.join(run_dir, "metrics.json")):
+        log(f"reusing DRL-EC3 {run_dir} (seed {seed})")
+        return ckpt
+    log(f"training DRL-EC3 seed {seed} -> {run_dir}")
+    start = time.perf_counter()
+    train(cfg, run_dir, progress=False)
+    log(f"  trained in {time.perf_counter() - start:.0f} s")
+    return ckpt
+
+
+def ddpg_checkpoints(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dict], cache_dir: str,
+                     log=print) -> tuple[list[str] | None, str]:
+    """DRL-EC3 checkpoints per replicate and a status line.
+
+    ``drl_ec3_checkpoint=PATH`` (or a list) is used as given; else ``drl_ec3.train=true`` trains it
+    on the figure's env (continuous actions, the drl_ec3 reward) within ``drl_ec3.overrides``'s
+    budget; else (None, "missing: ...").
+    """
+    given = _as_list(cfg.get("drl_ec3_checkpoint"))
+    if given:
+        return [given[r["index"] % len(given)] for r in reps], "given checkpoint(s)"
+    ec3 = cfg.get("drl_ec3") or {}
+    if not ec3.get("train", False):
+        return None, "missing: no drl_ec3_checkpoint given and drl_ec3.train=false"
+    try:
+        import uav_torchrl.ddpg.train  # noqa: F401
+    except ImportError as exc:  # pragma: no cover - the module may not exist in a partial install
+        return None, f"missing: uav_torchrl.ddpg cannot be imported ({exc})"
+    env_ov = [f for f in env_overrides(env_cfg) if not f.startswith(("env.action_mode=", "env.reward="))]
+    overrides = ["env=paper", *env_ov, "env.action_mode=continuous", "env.reward=drl_ec3",
+                 *_as_list(ec3.get("overrides"))]
+    return [train_ddpg(overrides, r["train_seed"], cache_dir, log) for r in reps], "trained by the recipe"
+
+
+def load_dqn(checkpoint: str, config: UAVEnvConfig):
+    from uav_torchrl.training import load_policy
+
+    return load_policy(checkpoint, UAVNavigationEnv(config, num_envs=1, seed=0))
+
+
+def load_ddpg(checkpoint: str, config: UAVEnvConfig):
+    from uav_torchrl.ddpg import load_drl_ec3_policy
+
+    return load_drl_ec3_policy(checkpoint, UAVNavigationEnv(config.replace(action_mode="continuous"), num_envs=1, seed=0))
+
+
+def history(checkpoint: str) -> dict[str, list]:
+    """The training history stored in a checkpoint ({"train": [...], "eval": [...]})."""
+    from uav_torchrl.training import load_checkpoint
+
+    return load_checkpoint(checkpoint).get("history", {"train": [], "eval": []})
+
+
+# ------------------------------------------------------------------ evaluation
+
+
+def evaluate(policy, config: UAVEnvConfig, seeds: Sequence[int]) -> dict[str, float]:
+    """Mean over ``seeds`` (one greedy episode each, the evaluation harness) of every metric."""
+    result = evaluate_policy(policy, config, list(seeds))
+    return dict(result["mean"])
+
+
+def band(values: Iterable[float]) -> dict[str, float]:
+    """Mean and 95 % t interval over replicates; with one replicate the band collapses to the mean."""
+    v = [float(x) for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    if not v:
+        return {"mean": float("nan"), "ci_low": float("nan"), "ci_high": float("nan"), "n": 0}
+    s = mean_ci(v)
+    low, high = (s["mean"], s["mean"]) if s["n"] < 2 else (s["ci_low"], s["ci_high"])
+    return {"mean": s["mean"], "ci_low": low, "ci_high": high, "n": s["n"]}
+
+
+def roughness(y: Sequence[float]) -> float:
+    """Mean absolute second difference of a curve: 0 for a straight line, large for a zig-zag."""
+    y = [float(v) for v in y]
+    if len(y) < 3:
+        return 0.0
+    return sum(abs(y[i + 1] - 2 * y[i] + y[i - 1]) for i in range(1, len(y) - 1)) / (len(y) - 2)
+
+
+def monotone_violations(y: Sequence[float], increasing: bool = True, tol: float = 0.0) -> int:
+    """Number of adjacent pairs that go the wrong way by more than ``tol``."""
+    sign = 1.0 if increasing else -1.0
+    return sum(1 for a, b in zip(y, y[1:]) if sign * (b - a) < -tol)
+
+
+# ------------------------------------------------------------------ plotting
+
+# Okabe-Ito colours, plus a marker and a line style each, so the lines stay apart in greyscale.
+PALETTE = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#7F7F7F"]
+MARKERS = ["o", "s", "^", "D", "v", "P", "X", "*"]
+LINESTYLES = ["-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1)), (0, (1, 1)), "-"]
+SERIES = {
+    "dqn": ("DQN (ours)", 0), "drl_ec3": ("DRL-EC3 / DRL-JSAC (DDPG)", 1), "frontier": ("frontier (TF-UAV stand-in)", 2),
+    "evolutionary": ("evolutionary (breeder GA)", 3), "lloyd": ("Lloyd / Voronoi", 4), "greedy": ("greedy SINR ascent", 5),
+    "random": ("random", 7), "upper_bound": ("upper bound (static greedy placement)", 6),
+}
+
+
+def series_style(name: str, index: int | None = None) -> dict[str, Any]:
+    label, i = SERIES.get(name, (name, index if index is not None else 0))
+    if index is not None and name not in SERIES:
+        i = index
+    return {"label": label, "color": PALETTE[i % len(PALETTE)], "marker": MARKERS[i % len(MARKERS)],
+            "linestyle": LINESTYLES[i % len(LINESTYLES)]}
+
+
+def apply_style() -> Any:
+    """matplotlib (Agg) with print-readable defaults; returns pyplot."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({
+        "font.size": 10, "axes.labelsize": 10, "axes.titlesize": 10, "legend.fontsize": 8,
+        "xtick.labelsize": 9, "ytick.labelsize": 9, "lines.linewidth": 1.8, "lines.markersize": 5,
+        "axes.grid": True, "grid.alpha": 0.3, "savefig.dpi": 110, "figure.dpi": 110,
+        "axes.spines.top": False, "axes.spines.right": False,
+    })
+    return plt
+
+
+def plot_band(ax, x: Sequence[float], stats: Sequence[Mapping[str, float]], style: Mapping[str, Any],
+              band_alpha: float = 0.18, markevery: int | None = None) -> None:
+    """Mean line with a shaded 95 % band (ci_low, ci_high) in the same colour."""
+    mean = [s["mean"] for s in stats]
+    ax.plot(x, mean, label=style["label"], color=style["color"], marker=style.get("marker"),
+            linestyle=style.get("linestyle", "-"), markevery=markevery)
+    low, high = [s["ci_low"] for s in stats], [s["ci_high"] for s in stats]
+    if any(lo != hi for lo, hi in zip(low, high)):
+        ax.fill_between(x, low, high, color=style["color"], alpha=band_alpha, linewidth=0)
+
+
+def band_note(n: int) -> str:
+    return f"mean over {n} seeds, shaded: 95 % t interval" if n > 1 else "1 seed (no interval)"
+
+
+# ------------------------------------------------------------------ outputs
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("uav_torchrl", "torch", "torchrl", "tensordict", "hydra-core", "omegaconf", "matplotlib", "numpy"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> None:
+    if columns is None:
+        columns = []
+        for row in rows:
+            columns += [k for k in row if k not in columns]
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(columns), extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in columns})
+
+
+def write_outputs(run_dir: str | Path, name: str, fig, rows: Sequence[Mapping[str, Any]], cfg: DictConfig,
+                  reps: list[dict], start_time: float, columns: Sequence[str] | None = None,
+                  **extra: Any) -> dict[str, str]:
+    """Write <name>.png, <name>.csv and <name>.json into run_dir; returns their paths."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    png, csv_path, js = run_dir / f"{name}.png", run_dir / f"{name}.csv", run_dir / f"{name}.json"
+    fig.savefig(png, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    write_csv(csv_path, rows, columns)
+    import sys
+
+    report = {
+        "recipe": name,
+        "quick": bool(cfg.get("quick", False)),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+        "seeds": reps,
+        "versions": versions(),
+        "wall_time_s": time.perf_counter() - start_time,
+        "threads": torch.get_num_threads(),
+        "command": " ".join(sys.argv),
+        **extra,
+    }
+    js.write_text(json.dumps(report, indent=2, default=_json_default))
+    return {"png": str(png), "csv": str(csv_path), "json": str(js)}
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, torch.Tensor):
+        return obj.tolist()
+    if isinstance(obj, UAVEnvConfig):
+        return obj.to_dict()
+    if isinstance(obj, Path):
+        return str(obj)
+    return str(obj)
+
+
+def run_dir_of_hydra() -> str:
+    from hydra.core.hydra_config import HydraConfig
+
+    return HydraConfig.get().runtime.output_dir
