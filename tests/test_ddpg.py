@@ -89,7 +89,7 @@ def test_drl_ec3_reward_hand_computed():
     env = UAVNavigationEnv(
         num_envs=1, num_uavs=2, num_antennas=4, area_m=100.0, grid_size=2, floorplan="open",
         coverage_range_m=30.0, sinr_threshold_db=-200.0, speed_kmh=144.0, action_mode="continuous",
-        reward="drl_ec3", seed=0,
+        reward="drl_ec3", ec3_hover_energy=0.1, seed=0,
     )
     assert env.config.step_length_m == pytest.approx(40.0)
     td = env.reset()

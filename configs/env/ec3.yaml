@@ -23,3 +23,7 @@ num_antennas: 8
 # per 1 s slot (90 km/h), so a UAV crosses the area in 40 slots; 100-slot episodes.
 speed_kmh: 90.0
 episode_steps: 100
+# Energy of a hovering slot relative to a full move. A rotary-wing UAV hovers at about the power
+# it cruises at; with a cheap hover (0.1) the reward's energy denominator makes hovering optimal
+# (a 10-minute DDPG run learned exactly that: coverage 0.653 = hovering's 0.654).
+ec3_hover_energy: 1.0

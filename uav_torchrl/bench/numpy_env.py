@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from uav_torchrl.envs.config import EC3_HOVER_ENERGY, HISTORY_SLOTS, UAVEnvConfig
+from uav_torchrl.envs.config import HISTORY_SLOTS, UAVEnvConfig
 from uav_torchrl.world import load_floorplan, rasterise_walls
 
 SPEED_OF_LIGHT_M_S = 299_792_458.0
@@ -204,7 +204,7 @@ class NumpyUAVEnv:
         """Per-UAV reward [K] for the configured mode; -1 when SINR <= threshold (drl_ec3: when crashed)."""
         c = self.config
         if c.reward == "drl_ec3":
-            energy = (EC3_HOVER_ENERGY + flown_m / max(c.step_length_m, 1e-9)).mean()
+            energy = (c.ec3_hover_energy + flown_m / max(c.step_length_m, 1e-9)).mean()
             return out["fairness"] * out["coverage"] / energy - crashed
         value = {"paper": lambda: c.reward_alpha * sinr, "sinr_db": lambda: c.reward_alpha * 10 * np.log10(sinr),
                  "log_rate": lambda: np.log2(1 + sinr),

@@ -14,8 +14,7 @@ OBSERVATIONS = ("rss", "map")
 REWARDS = ("paper", "sinr_db", "log_rate", "coverage", "drl_ec3")
 ACTION_MODES = ("discrete", "continuous")
 STARTS = ("above_bs", "random")
-HISTORY_SLOTS = 4
-EC3_HOVER_ENERGY = 0.1  # energy of a hovering slot relative to a full move (drl_ec3 reward)  # the paper's input has 4 channels: the last 4 slots
+HISTORY_SLOTS = 4  # the paper's input has 4 channels: the last 4 slots
 
 
 @dataclass(frozen=True)
@@ -27,8 +26,8 @@ class UAVEnvConfig:
     (-1 without a link, plus coverage_weight * the zones this UAV alone covers / the zones of one
     coverage disk) or "drl_ec3" (the reward of Liu et al., JSAC 2018, shared by all UAVs:
     Jain fairness of the coverage scores x the fraction of zones covered now / the mean energy of
-    the slot, in units of a full move with hovering costing ``EC3_HOVER_ENERGY``; minus 1 for a
-    crashed UAV).
+    the slot, in units of a full move with a hovering slot costing ``ec3_hover_energy``; minus 1
+    for a crashed UAV).
 
     start: "above_bs" (the paper's worst case: UAVs 0..K/2-1 above BS 0, the rest above BS 1,
     jittered by up to start_jitter_m) or "random" (uniform over the hall, clear of walls by 1 m;
@@ -68,6 +67,7 @@ class UAVEnvConfig:
     start_jitter_m: float = 5.0
     action_mode: str = "discrete"
     start: str = "above_bs"
+    ec3_hover_energy: float = 1.0
 
     @classmethod
     def paper(cls, **overrides: Any) -> "UAVEnvConfig":
@@ -128,7 +128,7 @@ def _validate(c: UAVEnvConfig) -> None:
     for name in positive:
         if not getattr(c, name) > 0:
             _fail(name, getattr(c, name), "must be > 0")
-    for name in ("speed_kmh", "angular_spread_deg", "bs_height_m", "coverage_weight", "start_jitter_m"):
+    for name in ("speed_kmh", "angular_spread_deg", "bs_height_m", "coverage_weight", "start_jitter_m", "ec3_hover_energy"):
         if getattr(c, name) < 0:
             _fail(name, getattr(c, name), "must be >= 0")
     if c.num_bs > 2:

@@ -16,7 +16,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from uav_torchrl import physics
-from uav_torchrl.envs.config import EC3_HOVER_ENERGY, HISTORY_SLOTS, UAVEnvConfig
+from uav_torchrl.envs.config import HISTORY_SLOTS, UAVEnvConfig
 from uav_torchrl.world.floorplan import point_segment_distance_m
 from uav_torchrl.world import (
     action_directions,
@@ -345,7 +345,7 @@ class UAVNavigationEnv(EnvBase):
         """Per-UAV reward [B, K] for the configured mode (see UAVEnvConfig)."""
         c = self.config
         if c.reward == "drl_ec3":
-            energy = (EC3_HOVER_ENERGY + flown_m / max(c.step_length_m, 1e-9)).mean(-1, keepdim=True)  # [B, 1]
+            energy = (c.ec3_hover_energy + flown_m / max(c.step_length_m, 1e-9)).mean(-1, keepdim=True)  # [B, 1]
             team = out["fairness"] * out["coverage"] / energy
             return team.expand_as(sinr) - crashed.to(sinr.dtype)
         if c.reward == "paper":
