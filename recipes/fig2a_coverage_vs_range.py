@@ -33,7 +33,7 @@ def main(cfg: DictConfig) -> None:
 
     dqn_ckpts = F.dqn_checkpoints(cfg.checkpoint, overrides, reps, cfg.cache_dir) if "dqn" in policies else None
     base = F.base_env_config(cfg, dqn_ckpts[0] if dqn_ckpts else None)
-    ec3_ckpts, ec3_status = F.ddpg_checkpoints(cfg, base_fields(base, env_cfg), reps, cfg.cache_dir)
+    ec3_ckpts, ec3_status = F.ddpg_checkpoints(cfg, F.ec3_fields(base, env_cfg), reps, cfg.cache_dir)
     if ec3_ckpts:
         policies.append("drl_ec3")
     print(f"DRL-EC3: {ec3_status}")
@@ -102,14 +102,6 @@ def main(cfg: DictConfig) -> None:
                             env_config=base.to_dict(), dqn_checkpoints=dqn_ckpts, drl_ec3_checkpoints=ec3_ckpts,
                             drl_ec3_status=ec3_status, summary=summary)
     print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
-
-
-def base_fields(base, env_cfg: dict) -> dict:
-    """The UAVEnvConfig fields of the DQN's env that DRL-EC3 must share (the geometry and radio)."""
-    keep = ("num_uavs", "num_antennas", "num_bs", "area_m", "grid_size", "floorplan", "speed_kmh",
-            "decision_interval_s", "episode_steps", "coverage_range_m", "observation", "start")
-    fields = base.to_dict()
-    return {**{k: fields[k] for k in keep}, **{k: v for k, v in env_cfg.items() if k in keep}}
 
 
 if __name__ == "__main__":

@@ -31,8 +31,8 @@ quick_profile:
   env: {episode_steps: 30}
   ranges_zones: [1.0, 2.5, 4.0]
   dqn:
-    overrides: [collector.num_envs=8, collector.frames_per_batch=160, collector.total_frames=480,
-                collector.learning_starts=160, optim.num_updates=2, eval.every_frames=1000000000,
+    overrides: [collector.num_envs=8, collector.frames_per_batch=80, collector.total_frames=960,
+                collector.learning_starts=160, optim.num_updates=2, eval.every_frames=480,
                 eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=2000]
   drl_ec3:
     train: false

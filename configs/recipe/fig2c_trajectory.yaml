@@ -1,0 +1,34 @@
+# python recipes/fig2c_trajectory.py [seeds=3] [quick=true] [checkpoint=PATH]
+# Paper Fig. 2(c), "UAV navigation performance": (a) the DQN's UAV trajectories on the floor plan
+# (replicate 0, its first held-out episode), (b) distance of each UAV from its take-off point
+# (the BS it starts above) over time, mean over UAVs, (c) the covered fraction of zones over time;
+# (b) and (c) for the DQN and the `compare` baselines, mean over replicates with 95 % bands.
+seeds: 3
+episodes_per_seed: 1
+train_seed_offset: 0
+eval_seed_offset: 300000
+quick: false
+threads: 1
+cache_dir: outputs/figures/cache
+
+env: {}
+checkpoint: null
+dqn:
+  overrides: []
+compare: [lloyd, frontier]   # baselines drawn next to the DQN in panels (b) and (c)
+
+quick_profile:
+  seeds: 1
+  env: {episode_steps: 30}
+  compare: [lloyd]
+  dqn:
+    overrides: [collector.num_envs=8, collector.frames_per_batch=80, collector.total_frames=960,
+                collector.learning_starts=160, optim.num_updates=2, eval.every_frames=480,
+                eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=2000]
+
+hydra:
+  run:
+    dir: outputs/figures/fig2c_trajectory/${now:%Y-%m-%d_%H-%M-%S}
+  output_subdir: null
+  job:
+    chdir: false

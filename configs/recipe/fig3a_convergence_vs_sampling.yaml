@@ -1,0 +1,48 @@
+# python recipes/fig3a_convergence_vs_sampling.py [seeds=3] [quick=true] [checkpoint=PATH] [drl_ec3_checkpoint=PATH]
+# Paper Fig. 3(a): convergence time vs sampling duration at 10 km/h for the DQN, frontier (TF-UAV
+# stand-in), evolutionary, Lloyd and DRL-EC3 (when given or trainable). Sampling duration = the
+# decision interval dt; every episode covers the same simulated horizon (horizon_s / dt decisions).
+# The DQN is trained once per seed at dt = 1 s and evaluated at every dt (not retrained per dt).
+# Convergence time (design section 4): simulated seconds until the covered fraction stays within
+# 2 percentage points of its final level; horizon_s means "not settled within the episode".
+seeds: 3
+episodes_per_seed: 2
+train_seed_offset: 0
+eval_seed_offset: 300000
+quick: false
+threads: 1
+cache_dir: outputs/figures/cache
+
+env: {}
+checkpoint: null
+dqn:
+  overrides: []
+drl_ec3_checkpoint: null
+drl_ec3:
+  train: true
+  overrides: [collector.max_train_time_s=1800, collector.total_frames=250000, eval.every_frames=1000000000, eval.final_episodes=2]
+
+speed_kmh: 10.0
+horizon_s: 200.0
+dts_s: [0.2, 0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0]
+policies: [dqn, frontier, evolutionary, lloyd]
+
+quick_profile:
+  seeds: 1
+  episodes_per_seed: 1
+  env: {episode_steps: 30}
+  horizon_s: 30.0
+  dts_s: [0.5, 1.0, 2.0]
+  dqn:
+    overrides: [collector.num_envs=8, collector.frames_per_batch=80, collector.total_frames=960,
+                collector.learning_starts=160, optim.num_updates=2, eval.every_frames=480,
+                eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=2000]
+  drl_ec3:
+    train: false
+
+hydra:
+  run:
+    dir: outputs/figures/fig3a_convergence_vs_sampling/${now:%Y-%m-%d_%H-%M-%S}
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,132 @@
+"""Paper Fig. 2(c): UAV navigation: trajectories on the floor plan and distance over time.
+
+    python recipes/fig2c_trajectory.py
+    python recipes/fig2c_trajectory.py seeds=1 quick=true hydra.run.dir=/tmp/fig2c
+    python recipes/fig2c_trajectory.py checkpoint=outputs/.../checkpoint.pt
+
+Writes fig2c_trajectory.{png,csv,json}. CSV rows have a `panel` column:
+- trajectory: method, seed, uav, step, time_s, x_m, y_m, distance_from_start_m, distance_from_origin_m
+- distance / coverage: method, time_s, mean, ci_low, ci_high, n (mean over UAVs, band over replicates)
+"""
+
+from __future__ import annotations
+
+import time
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from uav_torchrl import figures as F
+
+NAME = "fig2c_trajectory"
+COLUMNS = ["panel", "method", "seed", "uav", "step", "time_s", "x_m", "y_m", "distance_from_start_m",
+           "distance_from_origin_m", "mean", "ci_low", "ci_high", "n"]
+
+
+def episode(policy, config, seed: int) -> dict:
+    from uav_torchrl.envs import UAVNavigationEnv
+    from uav_torchrl.evaluation import run_episode
+
+    env = UAVNavigationEnv(config, num_envs=1, seed=seed)
+    if hasattr(policy, "set_seed"):
+        policy.set_seed(seed)
+    out = run_episode(policy, env)
+    pos = out["positions_m"][:, 0]  # [T + 1, K, 2]
+    return {"positions_m": pos, "from_start_m": (pos - pos[0]).norm(dim=-1), "from_origin_m": pos.norm(dim=-1),
+            "coverage": out["coverage_curve"][0], "coverage_score": float(out["coverage_score"][0]),
+            "walls_m": env.walls_m.cpu()}
+
+
+@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    start = time.perf_counter()
+    run_dir = F.run_dir_of_hydra()
+    cfg = F.resolve(cfg)
+    reps = F.replicates(cfg)
+    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    overrides = F.env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
+    ckpts = F.dqn_checkpoints(cfg.checkpoint, overrides, reps, cfg.cache_dir)
+    config = F.base_env_config(cfg, ckpts[0])
+
+    from uav_torchrl.baselines import make_baseline
+    from uav_torchrl.envs import UAVNavigationEnv
+
+    methods = ["dqn", *cfg.compare]
+    runs: dict[str, list[dict]] = {m: [] for m in methods}
+    for rep in reps:
+        for m in methods:
+            for seed in rep["eval_seeds"]:
+                policy = (F.load_dqn(ckpts[rep["index"]], config) if m == "dqn"
+                          else make_baseline(m, UAVNavigationEnv(config, num_envs=1, seed=seed)))
+                runs[m].append(episode(policy, config, seed) | {"seed": seed, "rep": rep["index"]})
+    dt = config.decision_interval_s
+    steps = config.episode_steps
+    t = [i * dt for i in range(steps + 1)]
+
+    rows = []
+    first = runs["dqn"][0]
+    pos = first["positions_m"]
+    for k in range(pos.shape[1]):
+        for i in range(pos.shape[0]):
+            rows.append({"panel": "trajectory", "method": "dqn", "seed": first["seed"], "uav": k, "step": i,
+                         "time_s": t[i], "x_m": float(pos[i, k, 0]), "y_m": float(pos[i, k, 1]),
+                         "distance_from_start_m": float(first["from_start_m"][i, k]),
+                         "distance_from_origin_m": float(first["from_origin_m"][i, k])})
+    curves = {}
+    for m in methods:
+        for panel, key in (("distance", "from_start_m"), ("coverage", "coverage")):
+            per_rep = [r[key].mean(-1) if key == "from_start_m" else r[key] for r in runs[m]]  # [T + 1] each
+            stats = [F.band(float(c[i]) for c in per_rep) for i in range(steps + 1)]
+            curves[(m, panel)] = stats
+            rows += [{"panel": panel, "method": m, "time_s": t[i], **s} for i, s in enumerate(stats)]
+
+    plt = F.apply_style()
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.3), gridspec_kw={"width_ratios": [1.05, 1, 1]})
+    ax = axes[0]
+    for w in first["walls_m"]:
+        ax.plot([w[0], w[2]], [w[1], w[3]], color="k", lw=2.5, solid_capstyle="butt")
+    a = config.area_m
+    ax.plot([0, a, a, 0, 0], [0, 0, a, a, 0], color="k", lw=1)
+    cmap = plt.get_cmap("viridis")
+    K = pos.shape[1]
+    for k in range(K):
+        c = cmap(k / max(1, K - 1))
+        ax.plot(pos[:, k, 0], pos[:, k, 1], color=c, lw=1.1, alpha=0.9)
+        ax.plot(pos[-1, k, 0], pos[-1, k, 1], marker="o", color=c, ms=3.5, mec="k", mew=0.4)
+    ax.plot(pos[0, :, 0], pos[0, :, 1], "k^", ms=5, label="take-off (above the BSs)")
+    ax.plot([], [], "o", color=cmap(0.5), mec="k", mew=0.4, label=f"position at t = {t[-1]:.0f} s")
+    ax.scatter([0, a][: config.num_bs], [0, a][: config.num_bs], marker="s", s=60, color="#D55E00", zorder=5,
+               label="base station")
+    ax.set_xlim(-10, a + 10)
+    ax.set_ylim(-10, a + 10)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"(a) DQN trajectories, K={K}, seed {first['seed']}\ncoverage score {first['coverage_score']:.3f}")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2, fontsize=7)
+    for m in methods:
+        style = F.series_style(m)
+        style["marker"] = None
+        F.plot_band(axes[1], t, curves[(m, "distance")], style)
+        F.plot_band(axes[2], t, curves[(m, "coverage")], style)
+    axes[1].set_xlabel("time (s)")
+    axes[1].set_ylabel("distance from take-off point (m), mean over UAVs")
+    axes[1].set_title(f"(b) distance from the take-off point, {F.band_note(len(runs['dqn']))}")
+    axes[1].legend(loc="upper left")
+    axes[2].set_xlabel("time (s)")
+    axes[2].set_ylabel("covered fraction of zones")
+    axes[2].set_title("(c) instantaneous coverage")
+    axes[2].legend(loc="upper left")
+    fig.tight_layout()
+
+    summary = {m: {"final_distance_m": curves[(m, "distance")][-1]["mean"],
+                   "coverage_score": sum(r["coverage_score"] for r in runs[m]) / len(runs[m])} for m in methods}
+    paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start, columns=COLUMNS,
+                            env_config=config.to_dict(), dqn_checkpoints=ckpts, summary=summary)
+    print(f"summary {summary}")
+    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""Paper Fig. 3(a): convergence time vs sampling duration, DQN against the baselines (10 km/h).
+
+    python recipes/fig3a_convergence_vs_sampling.py
+    python recipes/fig3a_convergence_vs_sampling.py seeds=1 quick=true hydra.run.dir=/tmp/fig3a
+    python recipes/fig3a_convergence_vs_sampling.py checkpoint=[a.pt,b.pt,c.pt] drl_ec3_checkpoint=ec3.pt
+
+Writes fig3a_convergence_vs_sampling.{png,csv,json}. CSV: one row per method and sampling
+duration (figures.SWEEP_COLUMNS: dt_s, convergence_mean / ci_low / ci_high in s, the same in
+steps, coverage_mean / ci, n, per-seed convergence times).
+"""
+
+from __future__ import annotations
+
+import time
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from uav_torchrl import figures as F
+
+NAME = "fig3a_convergence_vs_sampling"
+
+
+@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    start = time.perf_counter()
+    run_dir = F.run_dir_of_hydra()
+    cfg = F.resolve(cfg)
+    reps = F.replicates(cfg)
+    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    policies = list(cfg.policies)
+    overrides = F.env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
+    dqn_ckpts = F.dqn_checkpoints(cfg.checkpoint, overrides, reps, cfg.cache_dir) if "dqn" in policies else None
+    base = F.base_env_config(cfg, dqn_ckpts[0] if dqn_ckpts else None)
+    ec3_ckpts, ec3_status = F.ddpg_checkpoints(cfg, F.ec3_fields(base, env_cfg), reps, cfg.cache_dir)
+    if ec3_ckpts:
+        policies.append("drl_ec3")
+    print(f"DRL-EC3: {ec3_status}")
+
+    from uav_torchrl.baselines import make_baseline
+    from uav_torchrl.envs import UAVNavigationEnv
+
+    def factory(name):
+        def make(config, rep):
+            if name == "dqn":
+                return F.load_dqn(dqn_ckpts[rep["index"]], config), config
+            if name == "drl_ec3":
+                return F.load_ddpg(ec3_ckpts[rep["index"]], config), config.replace(action_mode="continuous")
+            return make_baseline(name, UAVNavigationEnv(config, num_envs=1, seed=rep["eval_seeds"][0])), config
+        return make
+
+    dts = [float(d) for d in cfg.dts_s]
+    rows, summary = [], {}
+    plt = F.apply_style()
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4))
+    for name in policies:
+        results = F.sampling_sweep(factory(name), base, dts, cfg.horizon_s, reps, label=name,
+                                   speed_kmh=float(cfg.speed_kmh))
+        r, stats = F.sweep_rows(name, dts, results)
+        rows += r
+        summary[name] = F.sweep_summary(dts, stats, cfg.horizon_s)
+        F.plot_sweep(axes, dts, stats, F.series_style(name))
+    F.label_sweep_axes(axes, cfg.horizon_s, f"Fig. 3(a): convergence vs sampling duration, {cfg.speed_kmh:g} km/h",
+                       len(reps))
+    if not ec3_ckpts:
+        axes[0].text(0.01, 0.02, f"DRL-EC3 {ec3_status}", transform=axes[0].transAxes, fontsize=7)
+    axes[0].text(0.01, 0.08, "silhouette image method: not reproducible (no cameras)", transform=axes[0].transAxes,
+                 fontsize=7)
+    fig.tight_layout()
+    paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start, columns=F.SWEEP_COLUMNS,
+                            env_config=base.to_dict(), dqn_checkpoints=dqn_ckpts, drl_ec3_checkpoints=ec3_ckpts,
+                            drl_ec3_status=ec3_status, summary=summary)
+    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
