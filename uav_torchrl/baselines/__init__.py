@@ -2,9 +2,9 @@
 
 ``make_baseline(name, env, **options)`` builds a TorchRL policy (a ``TensorDictModuleBase`` that
 reads the env's TensorDict and writes ``("agents", "action")``), batched over the env's scenarios.
-Names: random, greedy, lloyd, evolutionary, frontier. A new baseline (e.g. ``drl_ec3``) is one
-entry: ``register_baseline("drl_ec3", factory)`` with ``factory(env, **options) -> policy``, or add
-it to ``BASELINES`` below. The paper's silhouette image method needs cameras this simulator does
+Names: random, greedy, lloyd, evolutionary, frontier, drl_ec3 (``checkpoint=PATH``, a trained
+DDPG). A new baseline is one entry: ``register_baseline(name, factory)`` with
+``factory(env, **options) -> policy``, or add it to ``BASELINES`` below. The paper's silhouette image method needs cameras this simulator does
 not model and is not provided (docs/evaluation.md).
 """
 
@@ -26,14 +26,24 @@ from uav_torchrl.baselines.policies import (
 )
 from uav_torchrl.baselines.upper_bound import coverage_upper_bound
 
+def _drl_ec3(env: Any, checkpoint: str | None = None) -> TensorDictModuleBase:
+    """The trained DRL-EC3 actor (recipes/ddpg_ec3_train.py) of ``checkpoint``."""
+    if checkpoint is None:
+        raise ValueError("baseline 'drl_ec3' needs checkpoint=PATH (train one with recipes/ddpg_ec3_train.py)")
+    from uav_torchrl.ddpg import load_drl_ec3_policy  # lazy: the DDPG agent pulls in the training stack
+
+    return load_drl_ec3_policy(checkpoint, env)
+
+
 BASELINES: dict[str, Callable[..., TensorDictModuleBase]] = {
     "random": RandomPolicy,
     "greedy": GreedySinrPolicy,
     "lloyd": LloydPolicy,
     "evolutionary": EvolutionaryPolicy,
     "frontier": FrontierPolicy,
+    "drl_ec3": _drl_ec3,
 }
-"""name -> factory(env, **options). DRL-EC3 (issue of its own) will add "drl_ec3" here."""
+"""name -> factory(env, **options)."""
 
 
 def register_baseline(name: str, factory: Callable[..., TensorDictModuleBase]) -> None:
