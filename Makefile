@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: setup train test test-slow bench clean
+.PHONY: setup train test test-slow bench clean figures
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -28,3 +28,13 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) outputs multirun
+
+# Every paper figure and the loss ablation at full fidelity (defaults of configs/recipe/*.yaml).
+# Trained checkpoints are cached in outputs/figures/cache and shared between figures;
+# the outputs land in outputs/figures/<recipe>/full/. ARGS are passed to every recipe.
+FIGURES := fig2a_coverage_vs_range fig2b_reward_vs_epoch fig2c_trajectory fig3a_convergence_vs_sampling \
+           fig3c_uav_speed fig3b_learning_rate ablation_losses
+figures: $(STAMP)
+	for f in $(FIGURES); do \
+	  $(VPY) recipes/$$f.py hydra.run.dir=outputs/figures/$$f/full $(ARGS) || exit 1; \
+	done

@@ -1,0 +1,214 @@
+"""Figure recipes in quick mode: each writes its PNG, CSV and JSON, and the CSV holds what the plot needs.
+
+Every recipe runs as a subprocess, the way a user runs it (`python recipes/<name>.py quick=true
+hydra.run.dir=...`), with one checkpoint cache for the whole module so the tiny quick DQN is
+trained once and reused (which also exercises the checkpoint cache). Besides the file contract,
+each test checks numbers against the physics or the definitions rather than the code's own
+output: a UAV moves at most speed x dt per decision, a convergence time in seconds is the
+convergence step count times dt, ranges in metres are zone widths times 15.625 m, bands contain
+their means, coverage scores lie in [0, 1].
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from uav_torchrl import figures as F
+
+ROOT = Path(__file__).resolve().parents[1]
+ZONE_M = 500.0 / 32
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("figure_cache")
+
+
+def run_recipe(name: str, out: Path, cache: Path, *extra: str) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "HYDRA_FULL_ERROR": "1"}
+    cmd = [sys.executable, str(ROOT / "recipes" / f"{name}.py"), "quick=true", f"hydra.run.dir={out}",
+           f"cache_dir={cache}", *extra]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    for ext in ("png", "csv", "json"):
+        path = out / f"{name}.{ext}"
+        assert path.is_file() and path.stat().st_size > 0, f"{path} missing"
+    assert (out / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    report = json.loads((out / f"{name}.json").read_text())
+    for key in ("config", "seeds", "versions", "wall_time_s"):
+        assert key in report, key
+    assert report["quick"] is True and report["config"]["quick"] is True
+    assert report["versions"]["torch"] and report["wall_time_s"] > 0
+    with open(out / f"{name}.csv") as fh:
+        report["rows"] = list(csv.DictReader(fh))
+    return report
+
+
+def num(row: dict, key: str) -> float:
+    return float(row[key]) if row[key] != "" else math.nan
+
+
+def check_band(row: dict, prefix: str, low: float = 0.0, high: float = 1.0) -> None:
+    m, lo, hi = num(row, f"{prefix}_mean"), num(row, f"{prefix}_ci_low"), num(row, f"{prefix}_ci_high")
+    assert lo - 1e-9 <= m <= hi + 1e-9, row
+    assert low - 1e-9 <= m <= high + 1e-9, row
+
+
+def test_fig2a_coverage_vs_range(tmp_path, cache):
+    r = run_recipe("fig2a_coverage_vs_range", tmp_path, cache)
+    cfg, rows = r["config"], r["rows"]
+    methods = set(cfg["policies"]) | {"upper_bound"}
+    assert {row["method"] for row in rows} == methods
+    assert len(rows) == len(methods) * len(cfg["ranges_zones"])  # one point per method and range
+    for row in rows:
+        assert num(row, "range_m") == pytest.approx(num(row, "range_zones") * ZONE_M)
+        check_band(row, "coverage")
+    # the coverage of a static placement cannot shrink when every disk grows (same seed, same placement rule)
+    ub = sorted((num(x, "range_zones"), num(x, "coverage_mean")) for x in rows if x["method"] == "upper_bound")
+    assert ub[-1][1] >= ub[0][1]
+    assert r["drl_ec3_status"].startswith("missing")
+
+
+def test_fig2a_reuses_given_checkpoints(tmp_path, cache):
+    """checkpoint=PATH: the recipe evaluates that checkpoint and trains nothing."""
+    given = sorted(cache.glob("dqn_*/checkpoint.pt"))
+    if not given:  # run alone: make one with the quick DQN of fig2b
+        run_recipe("fig2b_reward_vs_epoch", tmp_path / "make", cache)
+        given = sorted(cache.glob("dqn_*/checkpoint.pt"))
+    empty = tmp_path / "empty_cache"
+    r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", empty, f"checkpoint={given[0]}",
+                   "policies=[dqn,random]", "ranges_zones=[2.0]", "upper_bound=false")
+    assert r["dqn_checkpoints"] == [str(given[0])]
+    assert not empty.exists() or not any(empty.iterdir())
+    assert {row["method"] for row in r["rows"]} == {"dqn", "random"}
+
+
+def test_fig2b_reward_vs_epoch(tmp_path, cache):
+    r = run_recipe("fig2b_reward_vs_epoch", tmp_path, cache)
+    rows = r["rows"]
+    assert {"train_reward", "train_coverage", "eval_coverage"} <= {row["series"] for row in rows}
+    run = r["runs"][0]
+    train = [row for row in rows if row["series"] == "train_reward"]
+    # an epoch is one training episode; rounds of num_envs parallel episodes finish together
+    assert len(train) == run["frames"] // (run["num_envs"] * run["episode_steps"])
+    assert [num(x, "epoch") for x in train] == [run["num_envs"] * (i + 1) for i in range(len(train))]
+    for row in rows:
+        assert num(row, "ci_low") <= num(row, "mean") <= num(row, "ci_high")
+
+
+def test_fig2c_trajectory(tmp_path, cache):
+    r = run_recipe("fig2c_trajectory", tmp_path, cache)
+    env, rows = r["env_config"], r["rows"]
+    traj = [row for row in rows if row["panel"] == "trajectory"]
+    K, T, dt = env["num_uavs"], env["episode_steps"], env["decision_interval_s"]
+    assert len(traj) == K * (T + 1)
+    step_m = env["speed_kmh"] / 3.6 * dt
+    by_uav: dict[str, list[dict]] = {}
+    for row in traj:
+        by_uav.setdefault(row["uav"], []).append(row)
+    for path in by_uav.values():
+        path.sort(key=lambda x: int(x["step"]))
+        assert num(path[0], "distance_from_start_m") == 0.0
+        for a, b in zip(path, path[1:]):  # one decision moves a UAV at most speed x dt (4-neighbour moves)
+            moved = math.hypot(num(b, "x_m") - num(a, "x_m"), num(b, "y_m") - num(a, "y_m"))
+            assert moved <= step_m + 1e-3
+            assert 0.0 <= num(b, "x_m") <= env["area_m"] and 0.0 <= num(b, "y_m") <= env["area_m"]
+    for panel in ("distance", "coverage"):
+        series = [row for row in rows if row["panel"] == panel]
+        assert {row["method"] for row in series} == {"dqn", *r["config"]["compare"]}
+        assert len(series) == len({row["method"] for row in series}) * (T + 1)
+    cov = [num(row, "mean") for row in rows if row["panel"] == "coverage"]
+    assert all(0.0 <= c <= 1.0 for c in cov)
+
+
+def check_sweep(rows: list[dict], horizon_s: float) -> None:
+    for row in rows:
+        dt = num(row, "dt_s")
+        # seconds = decisions x decision interval, and at most the simulated horizon
+        assert num(row, "convergence_mean") == pytest.approx(num(row, "convergence_steps_mean") * dt, rel=1e-6, abs=1e-6)
+        check_band(row, "convergence", 0.0, horizon_s)
+        check_band(row, "coverage")
+
+
+def test_fig3a_convergence_vs_sampling(tmp_path, cache):
+    r = run_recipe("fig3a_convergence_vs_sampling", tmp_path, cache)
+    cfg, rows = r["config"], r["rows"]
+    assert {row["method"] for row in rows} == set(cfg["policies"])
+    assert len(rows) == len(cfg["policies"]) * len(cfg["dts_s"])
+    check_sweep(rows, cfg["horizon_s"])
+
+
+def test_fig3b_learning_rate(tmp_path, cache):
+    r = run_recipe("fig3b_learning_rate", tmp_path, cache)
+    cfg, rows = r["config"], r["rows"]
+    conv = [row for row in rows if row["series"] == "convergence"]
+    assert {num(row, "learning_rate") for row in conv} == set(cfg["learning_rates"])
+    assert len(conv) == len(cfg["learning_rates"]) * len(cfg["dts_s"])
+    check_sweep(conv, cfg["horizon_s"])
+    assert {num(row, "learning_rate") for row in rows if row["series"] == "learning_curve"} == set(cfg["learning_rates"])
+    # each learning rate was trained with that learning rate
+    from uav_torchrl.training import load_checkpoint
+
+    for lr, paths in r["dqn_checkpoints"].items():
+        assert load_checkpoint(paths[0])["cfg"]["optim"]["lr"] == pytest.approx(float(lr))
+
+
+def test_fig3c_uav_speed(tmp_path, cache):
+    r = run_recipe("fig3c_uav_speed", tmp_path, cache)
+    cfg, rows = r["config"], r["rows"]
+    assert {num(row, "speed_kmh") for row in rows} == set(cfg["speeds_kmh"])
+    for row in rows:
+        assert num(row, "step_length_m_at_1s") == pytest.approx(num(row, "speed_kmh") / 3.6)
+    check_sweep(rows, cfg["horizon_s"])
+
+
+def test_ablation_losses(tmp_path, cache):
+    r = run_recipe("ablation_losses", tmp_path, cache)
+    cfg, rows = r["config"], r["rows"]
+    final = [row for row in rows if row["series"] == "final"]
+    assert {(row["loss"], row["observation"]) for row in final} == {
+        (loss, obs) for loss in cfg["losses"] for obs in cfg["observations"]}
+    for row in final:
+        check_band(row, "coverage")
+    curves = [row for row in rows if row["series"] == "learning_curve"]
+    assert {(row["loss"], row["observation"]) for row in curves} == {(row["loss"], row["observation"]) for row in final}
+    # each run was trained with its own loss and observation
+    from uav_torchrl.training import load_checkpoint
+
+    for key, paths in r["dqn_checkpoints"].items():
+        ck = load_checkpoint(paths[0])
+        assert f"{ck['cfg']['loss']['name']}/{ck['env_config']['observation']}" == key
+
+
+# ------------------------------------------------------------------ helpers, against hand-computed cases
+
+
+def test_band_is_the_t_interval():
+    b = F.band([1.0, 2.0, 3.0])  # mean 2, s = 1, t_{0.975, 2} = 4.302653
+    assert b["mean"] == pytest.approx(2.0)
+    assert b["ci_high"] - 2.0 == pytest.approx(4.302653 / math.sqrt(3), rel=1e-5)
+    one = F.band([0.5])
+    assert one["ci_low"] == one["ci_high"] == one["mean"] == 0.5 and one["n"] == 1
+
+
+def test_roughness_and_monotonicity():
+    assert F.roughness([0.0, 1.0, 2.0, 3.0]) == 0.0
+    assert F.roughness([0.0, 1.0, 0.0, 1.0]) == pytest.approx(2.0)
+    assert F.monotone_violations([3.0, 2.0, 2.5, 1.0], increasing=False) == 1
+
+
+def test_at_sampling_keeps_the_horizon():
+    from uav_torchrl.envs import UAVEnvConfig
+
+    for dt in (0.2, 0.5, 1.0, 2.0):
+        c = F.at_sampling(UAVEnvConfig.paper(), dt, 200.0)
+        assert c.episode_steps * c.decision_interval_s == pytest.approx(200.0)
+        assert c.step_length_m == pytest.approx(10.0 / 3.6 * dt)
