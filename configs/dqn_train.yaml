@@ -19,8 +19,9 @@ resume: null             # path to a checkpoint.pt (or its run folder) to contin
 
 env:
   # Training default reward (the paper preset itself keeps reward=paper). The per-UAV coverage
-  # reward pays each UAV for the zones only it covers; the paper's alpha*SINR alone rewards
-  # clustering near a base station. Ablation in docs/training.md. Override: env.reward=paper
+  # reward pays each UAV its share of the zones it covers (1/n of a zone covered by n UAVs);
+  # the paper's alpha*SINR alone rewards clustering near a base station. Ablation in
+  # docs/training.md. Override: env.reward=paper
   reward: coverage
 
 model:
