@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from torchrl.collectors import Collector
+from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictPrioritizedReplayBuffer
 from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.modules import EGreedyModule, QValueActor
+from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
 from uav_torchrl.models import PaperQNet
@@ -82,19 +84,80 @@ def make_exploration(actor, action_spec, eps_init: float, eps_end: float, anneal
     return TensorDictSequential(actor, egreedy), egreedy
 
 
-def make_collector(env, policy, frames_per_batch: int, total_frames: int, device: str = "cpu") -> Collector:
-    return Collector(
-        env,
+def make_collector(
+    env,
+    policy,
+    frames_per_batch: int,
+    total_frames: int,
+    device: str = "cpu",
+    *,
+    num_workers: int = 1,
+    env_fns: list[Callable[[], Any]] | None = None,
+):
+    """One process (``num_workers=1``: ``Collector`` over ``env``) or ``MultiSyncCollector``.
+
+    With ``num_workers=N > 1`` each worker process builds its own batched env from ``env_fns[i]``
+    (picklable, see ``worker_env_fns``) and runs a copy of ``policy``; every batch holds
+    ``frames_per_batch`` frames in all, ``frames_per_batch / N`` from each worker, concatenated
+    along the scenario dimension (``cat_results=0``), so a batch has the same [num_envs, T] shape
+    as with one process. The main process keeps ``num_threads=1`` for its own torch work; call
+    ``collector.update_policy_weights_()`` after the updates so the workers act with the new
+    weights and epsilon.
+    """
+    if num_workers == 1:
+        return Collector(
+            env,
+            policy,
+            frames_per_batch=frames_per_batch,
+            total_frames=total_frames,
+            device=device,
+            auto_register_policy_transforms=False,
+        )
+    if env_fns is None or len(env_fns) != num_workers:
+        raise ValueError(f"num_workers={num_workers}: pass one env factory per worker (worker_env_fns)")
+    return MultiSyncCollector(
+        env_fns,
         policy,
         frames_per_batch=frames_per_batch,
         total_frames=total_frames,
         device=device,
+        cat_results=0,
+        num_threads=torch.get_num_threads(),  # the main process keeps the threads it was given
+        num_sub_threads=1,  # torch.set_num_threads in each worker (worker_env sets it too)
         auto_register_policy_transforms=False,
+        # atomic: the workers copy the weights (and epsilon, a buffer) only on update_policy_weights_()
+        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
     )
 
 
+def worker_env(config: UAVEnvConfig, num_envs: int, device: str, seed: int, num_threads: int = 1) -> TransformedEnv:
+    """Env factory run inside a collector worker: sets its torch threads and RNG, then ``make_env``.
+
+    Threads: one intra-op thread per worker (N workers on N cores; more would oversubscribe).
+    The worker's global torch RNG (epsilon-greedy draws) is seeded with ``seed`` too.
+    """
+    torch.set_num_threads(num_threads)
+    torch.manual_seed(seed)
+    return make_env(config, num_envs, device=device, seed=seed)
+
+
+def worker_env_fns(
+    config: UAVEnvConfig, num_envs: int, num_workers: int, device: str = "cpu", seed: int = 0, num_threads: int = 1
+) -> list[Callable[[], TransformedEnv]]:
+    """``num_workers`` picklable factories (functools.partial of ``worker_env``), each for
+    ``num_envs / num_workers`` scenarios; worker i uses seed ``seed + 1000 * (i + 1)``."""
+    if num_envs % num_workers:
+        raise ValueError(f"collector.num_envs={num_envs}: must be a multiple of collector.num_workers={num_workers}")
+    per_worker = num_envs // num_workers
+    return [
+        functools.partial(worker_env, config, per_worker, device, seed + 1000 * (i + 1), num_threads)
+        for i in range(num_workers)
+    ]
+
+
 def make_buffer(
-    size: int, batch_size: int, alpha: float, beta: float, on_disk: bool, scratch_dir: str | None, seed: int
+    size: int, batch_size: int, alpha: float, beta: float, on_disk: bool, scratch_dir: str | None, seed: int,
+    device: str = "cpu",
 ) -> TensorDictPrioritizedReplayBuffer:
     """Prioritized replay (proportional, Schaul et al. 2016) on a lazy tensor or memmap storage."""
     if on_disk:
@@ -103,8 +166,8 @@ def make_buffer(
             shutil.rmtree(scratch_dir, ignore_errors=True)
             os.makedirs(scratch_dir, exist_ok=True)
         storage = LazyMemmapStorage(size, scratch_dir=scratch_dir)
-    else:
-        storage = LazyTensorStorage(size)
+    else:  # device="cuda": the storage lives on the GPU, samples need no host copy
+        storage = LazyTensorStorage(size, device=device)
     generator = torch.Generator().manual_seed(seed)
     return TensorDictPrioritizedReplayBuffer(
         alpha=alpha,
