@@ -15,6 +15,7 @@ defaults:
 seed: 0
 device: cpu
 num_threads: 1           # torch.set_num_threads (measured in docs/training.md: 1 beats 2 on 2 shared cores)
+compile: false           # torch.compile of the gradient update (docs/scale.md)
 resume: null             # path to a checkpoint.pt (or its run folder) to continue that run
 
 env:

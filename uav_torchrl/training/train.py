@@ -47,6 +47,11 @@ def validate_config(cfg: DictConfig) -> None:
     positive_int("collector.total_frames", c.total_frames)
     if fpb % num_envs:
         raise ValueError(f"collector.frames_per_batch={fpb}: must be a multiple of collector.num_envs={num_envs}")
+    num_workers = positive_int("collector.num_workers", c.get("num_workers", 1))
+    if num_envs % num_workers:
+        raise ValueError(f"collector.num_envs={num_envs}: must be a multiple of collector.num_workers={num_workers}")
+    if not isinstance(cfg.get("compile", False), bool):
+        raise ValueError(f"compile={cfg.get('compile')!r}: must be true or false")
     positive_int("buffer.size", cfg.buffer.size)
     positive_int("buffer.batch_size", cfg.buffer.batch_size)
     if not isinstance(cfg.optim.num_updates, int) or cfg.optim.num_updates < 0:
@@ -155,6 +160,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     total_frames = cfg.collector.total_frames
     frames_per_batch = cfg.collector.frames_per_batch
     num_envs = cfg.collector.num_envs
+    num_workers = int(cfg.collector.get("num_workers", 1))  # >1: MultiSyncCollector, one env per worker
     learning_starts = cfg.collector.learning_starts
     batch_size, num_updates = cfg.buffer.batch_size, cfg.optim.num_updates
     beta_init, beta_end = cfg.buffer.beta_init, cfg.buffer.beta_end
@@ -173,17 +179,38 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         actor, action_spec["agents", "action"], cfg.exploration.eps_init, cfg.exploration.eps_end, anneal_frames
     )
     egreedy = egreedy.to(device)
-    collector = B.make_collector(env, policy, frames_per_batch, total_frames, device=device)
+    env_fns = None
+    if num_workers > 1:  # the main env above only provides specs and the loss's action spec
+        env_fns = B.worker_env_fns(env_config, num_envs, num_workers, device=device, seed=cfg.seed)
+    collector = B.make_collector(
+        env, policy, frames_per_batch, total_frames, device=device, num_workers=num_workers, env_fns=env_fns
+    )
     buffer_dir = os.path.join(run_dir, "replay_buffer")
     rb = B.make_buffer(
         cfg.buffer.size, batch_size, cfg.buffer.alpha, beta_init, cfg.buffer.on_disk,
         os.path.join(run_dir, "replay_scratch") if cfg.buffer.on_disk else None, seed=cfg.seed,
+        device="cpu" if cfg.buffer.on_disk else device,
     )
     loss = B.make_loss(loss_name, actor, env, cfg.loss).to(device)
     target_updater = SoftUpdate(loss, tau=cfg.loss.tau)
     optim_kwargs = {k: v for k, v in cfg.optim.items() if k not in ("name", "lr", "max_grad_norm", "num_updates")}
     optimizer = B.make_optimizer(cfg.optim.name, loss.parameters(), cfg.optim.lr, **optim_kwargs)
     eval_seeds = [cfg.eval.seed_offset + i for i in range(cfg.eval.num_seeds)]
+
+    def update(sample):
+        """One gradient step on a sampled batch; the loss writes "td_error" into ``sample``.
+
+        No host sync: the loss and the gradient norm stay tensors on ``device``.
+        """
+        loss_td = loss(sample)
+        optimizer.zero_grad()
+        loss_td["loss"].backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+        optimizer.step()
+        return loss_td["loss"].detach(), grad_norm
+
+    if cfg.get("compile", False):  # torch.compile of the whole update (loss, backward, clip, Adam step)
+        update = torch.compile(update)
 
     frames, updates, batches, elapsed_before = 0, 0, 0, 0.0
     history: dict[str, list] = {"train": [], "eval": []}
@@ -192,14 +219,15 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         loss.load_state_dict(resume["loss"])
         optimizer.load_state_dict(resume["optimizer"])
         egreedy.load_state_dict(resume["egreedy"])
-        collector.load_state_dict(resume["collector"])
-        base = env.base_env
-        base._generator.set_state(resume["rng"]["env"])
-        base._state = dict(resume["env_state"])
-        base._obs = dict(resume["env_obs"])
-        for key, value in resume["carrier"].items():
-            if not key.startswith("collector/"):
-                collector._carrier.set(tuple(key.split("/")), value)
+        if num_workers == 1 and resume.get("env_state"):  # exact resume; workers restart their envs instead
+            collector.load_state_dict(resume["collector"])
+            base = env.base_env
+            base._generator.set_state(resume["rng"]["env"])
+            base._state = dict(resume["env_state"])
+            base._obs = dict(resume["env_obs"])
+            for key, value in resume["carrier"].items():
+                if not key.startswith("collector/"):
+                    collector._carrier.set(tuple(key.split("/")), value)
         torch.set_rng_state(resume["rng"]["torch"])
         rb._rng.set_state(resume["rng"]["buffer"])
         if resume.get("buffer_dir") and os.path.isdir(resume["buffer_dir"]):
@@ -220,7 +248,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
             if cfg.buffer.on_disk and len(rb):
                 rb.dumps(buffer_dir)
                 buffer_saved = buffer_dir
-            base = env.base_env
+            base, single = env.base_env, num_workers == 1
             save_checkpoint(
                 {
                     "format": FORMAT,
@@ -233,10 +261,11 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                     "loss": loss.state_dict(),
                     "optimizer": optimizer.state_dict(),
                     "egreedy": egreedy.state_dict(),
-                    "collector": dict(collector.state_dict()),
-                    "env_state": {k: v.clone() for k, v in base._state.items()},
-                    "env_obs": {k: v.clone() for k, v in base._obs.items()},
-                    "carrier": _flat(collector._carrier),
+                    # the env and collector state of a single process (workers' envs are not saved)
+                    "collector": dict(collector.state_dict()) if single else {},
+                    "env_state": {k: v.clone() for k, v in base._state.items()} if single else {},
+                    "env_obs": {k: v.clone() for k, v in base._obs.items()} if single else {},
+                    "carrier": _flat(collector._carrier) if single else {},
                     "rng": {"torch": torch.get_rng_state(), "env": base._generator.get_state(),
                             "buffer": rb._rng.get_state()},
                     "buffer_dir": buffer_saved,
@@ -285,21 +314,20 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                     with timeit("sample"):
                         sample = rb.sample().to(device)
                     with timeit("update"):
-                        loss_td = loss(sample)
-                        optimizer.zero_grad()
-                        loss_td["loss"].backward()
-                        grad_norm = torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
-                        optimizer.step()
+                        loss_value, grad_norm = update(sample)
                         target_updater.step()
                     with timeit("priority"):
                         rb.update_tensordict_priority(sample)
                     updates += 1
-                    losses.append(loss_td["loss"].detach())
+                    losses.append(loss_value)
                 qvalues.append(sample["agents", "chosen_action_value"].mean() if ("agents", "chosen_action_value") in sample.keys(True) else torch.tensor(float("nan")))
 
             # ---- schedules: epsilon per frame, beta linearly in frames
             egreedy.step(n)
             rb.sampler.beta = beta_init + (beta_end - beta_init) * min(1.0, frames / total_frames)
+            if num_workers > 1:  # the workers act with the new weights and epsilon from the next batch on
+                with timeit("weight_sync"):
+                    collector.update_policy_weights_()
 
             # ---- metrics of this batch
             with timeit("log"):
