@@ -22,9 +22,10 @@ class UAVEnvConfig:
     """Parameters of the UAV / massive-MIMO hall. Units are in the names; defaults are the paper preset.
 
     reward: "paper" (alpha * SINR if SINR > threshold else -1, exactly the paper's formula),
-    "sinr_db" (alpha * SINR in dB, else -1), "log_rate" (log2(1 + SINR), else -1) or "coverage"
-    (-1 without a link, plus coverage_weight * the zones this UAV alone covers / the zones of one
-    coverage disk) or "drl_ec3" (the reward of Liu et al., JSAC 2018, shared by all UAVs:
+    "sinr_db" (alpha * SINR in dB, else -1), "log_rate" (log2(1 + SINR), else -1), "coverage"
+    (-1 without a link, else coverage_weight * this UAV's share of the covered zones / the zones of
+    one coverage disk; a zone covered by n UAVs gives each 1/n, so the team reward counts covered
+    zones) or "drl_ec3" (the reward of Liu et al., JSAC 2018, shared by all UAVs:
     Jain fairness of the coverage scores x the fraction of zones covered now / the mean energy of
     the slot, in units of a full move with a hovering slot costing ``ec3_hover_energy``; minus 1
     for a crashed UAV).
