@@ -11,6 +11,7 @@ defaults:
   - loss: dqn            # dqn, double_dqn, dueling_dqn, vdn, qmix
   - logger: wandb        # wandb (offline), csv, none
   - override hydra/job_logging: stdout
+  - override hydra/launcher: joblib   # -m sweeps run in parallel locally; hydra/launcher=submitit_slurm on SLURM
 
 seed: 0
 device: cpu
@@ -46,9 +47,9 @@ checkpoint:
 hydra:
   run:
     dir: outputs/dqn_train/${now:%Y-%m-%d_%H-%M-%S}
-  sweep:
+  sweep:                 # a sweep's name (its W&B group) is the last part of sweep.dir (docs/scale.md)
     dir: multirun/dqn_train/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
-  output_subdir: null    # the recipe writes the resolved config.yaml itself
+  output_subdir: .hydra  # overrides.yaml per run (find_sweep_runs); the recipe writes config.yaml itself
   job:
     chdir: false

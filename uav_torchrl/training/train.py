@@ -17,7 +17,7 @@ import time
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 from torchrl._utils import timeit
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import SoftUpdate
@@ -26,6 +26,7 @@ from tqdm import tqdm
 from uav_torchrl.objectives import get_loss_entry
 from uav_torchrl.training import builders as B
 from uav_torchrl.training.checkpoint import FORMAT, load_checkpoint, save_checkpoint
+from uav_torchrl.training.sweeps import sweep_name
 
 
 # ------------------------------------------------------------------ config checks
@@ -150,6 +151,9 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     resume = load_checkpoint(cfg.resume) if cfg.get("resume") else None
     if resume is not None:
         check_resume_config(cfg, resume["cfg"], cfg.resume)
+    if cfg.logger.get("group") is None and (group := sweep_name()) is not None:
+        with open_dict(cfg):  # every run of a Hydra sweep in one W&B group: the sweep's name
+            cfg.logger.group = group
     torch.set_num_threads(int(cfg.num_threads))  # the env and the network share these threads
     torch.manual_seed(cfg.seed)
     device = cfg.device
