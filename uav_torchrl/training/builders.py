@@ -184,6 +184,28 @@ def make_loss(name: str, actor, env, loss_cfg: Mapping[str, Any]):
     return _make_loss(name, actor, env.base_env if hasattr(env, "base_env") else env, **kwargs)
 
 
+def make_update(loss, optimizer: torch.optim.Optimizer, max_grad_norm: float, compile: bool = False):
+    """``update(sample) -> (loss, grad_norm)``: one gradient step on a sampled batch.
+
+    loss forward (which writes "td_error" into ``sample`` for the priorities), backward, gradient
+    norm clipping, optimizer step. Both returned values stay tensors on the loss's device, so an
+    update needs no host sync. ``compile=True`` wraps the whole step in ``torch.compile`` (tested on
+    CPU against the eager step in tests/test_scale.py; the first call compiles, tens of seconds).
+    The soft target update stays outside (``SoftUpdate.step``).
+    """
+    params = list(loss.parameters())
+
+    def update(sample):
+        loss_td = loss(sample)
+        optimizer.zero_grad()
+        loss_td["loss"].backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
+        optimizer.step()
+        return loss_td["loss"].detach(), grad_norm
+
+    return torch.compile(update) if compile else update
+
+
 def make_optimizer(name: str, params, lr: float, **kwargs: Any) -> torch.optim.Optimizer:
     if name == "adam":
         return torch.optim.Adam(params, lr=lr, **kwargs)

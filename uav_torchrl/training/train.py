@@ -201,20 +201,8 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     optimizer = B.make_optimizer(cfg.optim.name, loss.parameters(), cfg.optim.lr, **optim_kwargs)
     eval_seeds = [cfg.eval.seed_offset + i for i in range(cfg.eval.num_seeds)]
 
-    def update(sample):
-        """One gradient step on a sampled batch; the loss writes "td_error" into ``sample``.
-
-        No host sync: the loss and the gradient norm stay tensors on ``device``.
-        """
-        loss_td = loss(sample)
-        optimizer.zero_grad()
-        loss_td["loss"].backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
-        optimizer.step()
-        return loss_td["loss"].detach(), grad_norm
-
-    if cfg.get("compile", False):  # torch.compile of the whole update (loss, backward, clip, Adam step)
-        update = torch.compile(update)
+    # one gradient step: loss (writes td_error), backward, clip, optimizer step; compile=true: torch.compile
+    update = B.make_update(loss, optimizer, max_grad_norm, compile=bool(cfg.get("compile", False)))
 
     frames, updates, batches, elapsed_before = 0, 0, 0, 0.0
     history: dict[str, list] = {"train": [], "eval": []}
