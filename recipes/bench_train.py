@@ -2,6 +2,8 @@
 
     python recipes/bench_train.py                          # paper preset, shipped defaults, 12,800 frames
     python recipes/bench_train.py --frames 25600 --threads 2
+    python recipes/bench_train.py --num-workers 2          # MultiSyncCollector, 2 worker processes
+    python recipes/bench_train.py --device cuda --compile  # GPU end to end, compiled update
     python recipes/bench_train.py -- loss=qmix env.observation=map   # extra Hydra overrides after --
 
 Runs ``uav_torchrl.training.train`` (the same loop as recipes/dqn_train.py) for a short budget with
@@ -25,10 +27,23 @@ from uav_torchrl.training import register_configs, train
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 
 
+def _device_name(device: str) -> str:
+    import platform
+
+    import torch
+
+    if str(device).startswith("cuda"):
+        return torch.cuda.get_device_name(torch.device(device))
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=12_800, help="frames to run after learning starts")
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: the config's)")
+    parser.add_argument("--num-workers", type=int, default=None, help="collector.num_workers (default: the config's)")
+    parser.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: the config's)")
+    parser.add_argument("--compile", action="store_true", help="compile=true (torch.compile of the update)")
     parser.add_argument("--budget", type=int, default=250_000, help="frames to project the training time for")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=small loss=vdn")
     args = parser.parse_args()
@@ -45,6 +60,12 @@ def main() -> None:
     ]
     if args.threads is not None:
         extra.append(f"num_threads={args.threads}")
+    if args.num_workers is not None:
+        extra.append(f"collector.num_workers={args.num_workers}")
+    if args.device is not None:
+        extra.append(f"device={args.device}")
+    if args.compile:
+        extra.append("compile=true")
     with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
         cfg = compose("dqn_train", overrides=["logger=none", *args.overrides, *extra])
     with tempfile.TemporaryDirectory() as run_dir:
@@ -62,6 +83,10 @@ def main() -> None:
         "env": f"K={cfg.env.num_uavs} Nt={cfg.env.num_antennas} obs={cfg.env.observation}",
         "loss": cfg.loss.name,
         "threads": cfg.num_threads,
+        "num_workers": cfg.collector.num_workers,
+        "device": cfg.device,
+        "device_name": _device_name(cfg.device),
+        "compile": cfg.compile,
         "num_envs": cfg.collector.num_envs,
         "frames_per_batch": fpb,
         "updates_per_batch": cfg.optim.num_updates,
@@ -74,7 +99,8 @@ def main() -> None:
         "timers_s": {k: round(v, 2) for k, v in t.items()},
     }
     print(json.dumps(row, indent=2))
-    print(f"| {row['env']} | {row['loss']} | {row['threads']} | {row['num_envs']} | {fpb} | {row['updates_per_batch']} "
+    print(f"| {row['env']} | {row['loss']} | {row['threads']} | {row['num_workers']} | {row['device']} "
+          f"| {row['num_envs']} | {fpb} | {row['updates_per_batch']} "
           f"| {row['loop_frames_per_s']} | {row['collect_frames_per_s']} | {row['updates_per_s']} | "
           f"{row['projected_budget_min']} |")
 
