@@ -212,3 +212,21 @@ def test_at_sampling_keeps_the_horizon():
         c = F.at_sampling(UAVEnvConfig.paper(), dt, 200.0)
         assert c.episode_steps * c.decision_interval_s == pytest.approx(200.0)
         assert c.step_length_m == pytest.approx(10.0 / 3.6 * dt)
+
+
+def test_cache_reuses_only_agreeing_runs(tmp_path):
+    """A cached run is reused when the settings both configs have agree; a changed value is retrained."""
+    from omegaconf import OmegaConf
+
+    run = tmp_path / "dqn_x"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes(b"x")
+    (run / "metrics.json").write_text("{}")
+    OmegaConf.save(OmegaConf.create({"optim": {"lr": 0.001}, "seed": 0, "logger": {"backend": "csv"}}), run / "config.yaml")
+    newer = OmegaConf.create({"optim": {"lr": 0.001}, "seed": 0, "compile": False, "logger": {"backend": "none"}})
+    assert F.cached_run(str(run), newer, log=lambda *_: None)  # a field added later, logger ignored
+    assert F.find_cached(str(tmp_path), "dqn", newer, log=lambda *_: None) == str(run)
+    other_lr = OmegaConf.create({"optim": {"lr": 0.01}, "seed": 0})
+    assert not F.cached_run(str(run), other_lr, log=lambda *_: None)
+    assert F.find_cached(str(tmp_path), "dqn", OmegaConf.create({"optim": {"lr": 0.001}, "seed": 1}),
+                         log=lambda *_: None) is None

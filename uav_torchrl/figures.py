@@ -10,7 +10,9 @@ What every figure recipe does the same way lives here:
 - ``dqn_checkpoints`` / ``ddpg_checkpoints``: checkpoints given on the command line are used as
   they are (cycled if fewer than the seeds); otherwise the DQN (recipes/dqn_train.py's
   ``train``) or DRL-EC3 (``uav_torchrl.ddpg.train.train``) is trained into a cache folder keyed by
-  a hash of its resolved training config, so figures that need the same DQN train it once.
+  a hash of its resolved training config; a cached run is reused when its saved config agrees on
+  every setting both configs have (so a field the training code adds later with a default does
+  not invalidate it), and figures that need the same DQN train it once.
 - ``apply_style`` / ``SERIES`` / ``plot_band``: mean lines with 95 % t bands, one colour, marker
   and line style per method (Okabe-Ito palette, distinguishable in greyscale print).
 - ``write_outputs``: ``<name>.png``, ``<name>.csv`` (the plotted numbers) and ``<name>.json``
@@ -115,6 +117,46 @@ def _key(cfg: DictConfig) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
+def _leaves(tree: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(tree, Mapping):
+        out: dict[str, Any] = {}
+        for k, v in tree.items():
+            out.update(_leaves(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: tree}
+
+
+def cached_run(run_dir: str, cfg: DictConfig, log=print) -> bool:
+    """True when run_dir holds a finished run whose resolved config agrees with ``cfg``.
+
+    Only the settings both configs have are compared, so a field that the training code added
+    later (with a default) does not invalidate the cache; a changed value does (the run is redone).
+    """
+    ckpt, metrics = os.path.join(run_dir, "checkpoint.pt"), os.path.join(run_dir, "metrics.json")
+    saved_path = os.path.join(run_dir, "config.yaml")
+    if not (os.path.isfile(ckpt) and os.path.isfile(metrics) and os.path.isfile(saved_path)):
+        return False
+    saved = _leaves(OmegaConf.to_container(OmegaConf.load(saved_path), resolve=True))
+    now = _leaves(OmegaConf.to_container(cfg, resolve=True))
+    diff = [k for k in set(saved) & set(now) if saved[k] != now[k] and not k.startswith("logger.")]
+    if diff:
+        log(f"cached run {run_dir} has other settings ({', '.join(sorted(diff)[:4])}): training again")
+        return False
+    return True
+
+
+def find_cached(cache_dir: str, prefix: str, cfg: DictConfig, log=print) -> str | None:
+    """The run folder for ``cfg``: ``<prefix>_<hash of cfg>`` if finished, else any finished cached run
+    that agrees with ``cfg`` on every setting both configs have (see ``cached_run``); None if none."""
+    own = os.path.join(cache_dir, f"{prefix}_{_key(cfg)}")
+    if cached_run(own, cfg, log):
+        return own
+    for other in sorted(Path(cache_dir).glob(f"{prefix}_*")) if os.path.isdir(cache_dir) else []:
+        if str(other) != own and cached_run(str(other), cfg, lambda *_: None):
+            return str(other)
+    return None
+
+
 def _as_list(value: Any) -> list[str]:
     if value is None:
         return []
@@ -132,9 +174,10 @@ def train_dqn(overrides: Sequence[str], seed: int, cache_dir: str, log=print) ->
     from uav_torchrl.training import train
 
     cfg = _compose("dqn_train", ["logger=none", *overrides, f"seed={seed}"])
-    run_dir = os.path.join(cache_dir, f"dqn_{_key(cfg)}")
+    found = find_cached(cache_dir, "dqn", cfg, log)
+    run_dir = found or os.path.join(cache_dir, f"dqn_{_key(cfg)}")
     ckpt = os.path.join(run_dir, "checkpoint.pt")
-    if os.path.isfile(ckpt) and os.path.isfile(os.path.join(run_dir, "metrics.json")):
+    if found:
         log(f"reusing DQN {run_dir} (seed {seed})")
         return ckpt
     log(f"training DQN seed {seed} -> {run_dir} ({cfg.collector.total_frames} frames, {' '.join(overrides)})")
@@ -160,9 +203,10 @@ def train_ddpg(overrides: Sequence[str], seed: int, cache_dir: str, log=print) -
     from uav_torchrl.ddpg.train import train
 
     cfg = _compose("ddpg_ec3_train", ["logger=none", *overrides, f"seed={seed}"])
-    run_dir = os.path.join(cache_dir, f"ddpg_{_key(cfg)}")
+    found = find_cached(cache_dir, "ddpg", cfg, log)
+    run_dir = found or os.path.join(cache_dir, f"ddpg_{_key(cfg)}")
     ckpt = os.path.join(run_dir, "checkpoint.pt")
-    if os.path.isfile(ckpt) and os.path.isfile(os.path.join(run_dir, "metrics.json")):
+    if found:
         log(f"reusing DRL-EC3 {run_dir} (seed {seed})")
         return ckpt
     log(f"training DRL-EC3 seed {seed} -> {run_dir}")

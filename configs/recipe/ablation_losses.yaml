@@ -4,6 +4,10 @@
 # observation and seed with the shipped training config (configs/dqn_train.yaml) otherwise;
 # (a) learning curves (coverage score of the training episodes), (b) final coverage score of the
 # greedy policy on the held-out episodes of each replicate.
+defaults:
+  - _self_
+  - override hydra/job_logging: stdout
+
 seeds: 3
 episodes_per_seed: 2
 train_seed_offset: 0

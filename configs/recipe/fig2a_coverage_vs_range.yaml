@@ -3,6 +3,10 @@
 # every baseline, DRL-EC3 and the coverage upper bound. The DQN is trained once per seed at the
 # env's default R_c = 3 zone widths (or loaded from checkpoint=) and evaluated at every range;
 # the baselines are rebuilt for each range (their planners use R_c).
+defaults:
+  - _self_
+  - override hydra/job_logging: stdout
+
 seeds: 3                 # replicates: training seed i and held-out episode seeds of replicate i
 episodes_per_seed: 2     # greedy evaluation episodes per replicate and point
 train_seed_offset: 0

@@ -4,6 +4,10 @@
 # runs num_envs scenarios in parallel, so the curve has a point every num_envs epochs).
 # Reads the training history stored in each checkpoint: the same DQN runs as fig2a / fig2c /
 # fig3a (same training overrides -> same cache entry, trained once).
+defaults:
+  - _self_
+  - override hydra/job_logging: stdout
+
 seeds: 3
 train_seed_offset: 0
 eval_seed_offset: 300000

@@ -3,6 +3,10 @@
 # (replicate 0, its first held-out episode), (b) distance of each UAV from its take-off point
 # (the BS it starts above) over time, mean over UAVs, (c) the covered fraction of zones over time;
 # (b) and (c) for the DQN and the `compare` baselines, mean over replicates with 95 % bands.
+defaults:
+  - _self_
+  - override hydra/job_logging: stdout
+
 seeds: 3
 episodes_per_seed: 1
 train_seed_offset: 0

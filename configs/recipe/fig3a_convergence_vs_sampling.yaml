@@ -5,6 +5,10 @@
 # The DQN is trained once per seed at dt = 1 s and evaluated at every dt (not retrained per dt).
 # Convergence time (design section 4): simulated seconds until the covered fraction stays within
 # 2 percentage points of its final level; horizon_s means "not settled within the episode".
+defaults:
+  - _self_
+  - override hydra/job_logging: stdout
+
 seeds: 3
 episodes_per_seed: 2
 train_seed_offset: 0

@@ -4,6 +4,10 @@
 # shipped optimiser, Adam, unless dqn.overrides names optim=sgd, the paper's plain SGD) at dt = 1 s,
 # then evaluated at every sampling duration over the same simulated horizon. The third panel shows
 # the training curves (accumulated reward per epoch) that the learning rate shapes.
+defaults:
+  - _self_
+  - override hydra/job_logging: stdout
+
 seeds: 3
 episodes_per_seed: 2
 train_seed_offset: 0

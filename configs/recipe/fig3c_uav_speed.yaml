@@ -3,6 +3,10 @@
 # (learning rate 0.001). retrain=true trains one DQN per speed and seed (env.speed_kmh=...) at
 # dt = 1 s; retrain=false evaluates the 10 km/h DQN (the one of figs. 2a-3a) at every speed (the
 # speed only changes the length of a move; the network never sees it).
+defaults:
+  - _self_
+  - override hydra/job_logging: stdout
+
 seeds: 3
 episodes_per_seed: 2
 train_seed_offset: 0
