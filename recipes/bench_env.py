@@ -29,7 +29,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--min-scenario-steps", type=int, default=100, help="timed scenario-steps per repeat at small B")
     p.add_argument("--numpy-steps", type=int, default=40, help="timed numpy scenario-steps per repeat")
     p.add_argument("--repeats", type=int, default=5, help="timed repeats; medians and minima are reported")
-    p.add_argument("--warmup", type=int, default=3, help="untimed steps before the first repeat")
+    p.add_argument("--warmup", type=int, default=3, help="untimed steps before the repeats")
     p.add_argument("--device", choices=["all", "cpu", "cuda"], default="all", help="all = cpu, and cuda if available")
     p.add_argument("--threads", type=int, default=2, help="torch intra-op threads, also numpy/BLAS threads")
     p.add_argument("--num-uavs", type=int, default=32)
@@ -91,7 +91,7 @@ def machine_info(devices: list[str]) -> dict:
         "cpu_model": cpu_model(),
         "cpu_count": os.cpu_count(),
         "cpus_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
-        "load_average_1_5_15": os.getloadavg() if hasattr(os, "getloadavg") else None,
+        "load_average_at_start": os.getloadavg() if hasattr(os, "getloadavg") else None,
         "platform": platform.platform(),
         "python": platform.python_version(),
         "torch": torch.__version__,
@@ -122,52 +122,54 @@ def summary(per_step_s: list[float], scenarios: int, num_uavs: int) -> dict:
     }
 
 
-def time_torch(env: UAVNavigationEnv, kind: str, steps: int, bar: tqdm) -> list[float]:
-    """Per-step seconds of ``env.step`` (kind "env_step") or ``env.simulate_step``, one entry per repeat."""
-    c, dev = env.config, env.device
-    gen = torch.Generator(device=dev).manual_seed(ARGS.seed)
-    actions = [torch.randint(0, c.num_actions, (env.num_envs, c.num_uavs), generator=gen, device=dev) for _ in range(steps)]
-    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
-    td = env.reset()
+class TorchTask:
+    """Times ``env.step`` (kind "env_step", TensorDict in and out) or the bare ``env.simulate_step``."""
 
-    def run(action_list):
-        if kind == "env_step":
-            for a in action_list:
-                td.set(("agents", "action"), a)
-                env.step(td)
+    def __init__(self, env: UAVNavigationEnv, kind: str, steps: int) -> None:
+        c, dev = env.config, env.device
+        gen = torch.Generator(device=dev).manual_seed(ARGS.seed)
+        self.env, self.kind = env, kind
+        self.actions = [torch.randint(0, c.num_actions, (env.num_envs, c.num_uavs), generator=gen, device=dev) for _ in range(steps)]
+        self.sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+        self.td = env.reset()
+        self._run(self.actions[: ARGS.warmup])
+
+    def _run(self, actions) -> None:
+        if self.kind == "env_step":
+            for a in actions:
+                self.td.set(("agents", "action"), a)
+                self.env.step(self.td)
         else:
-            for a in action_list:
-                env.simulate_step(a)
+            for a in actions:
+                self.env.simulate_step(a)
 
-    run(actions[: ARGS.warmup])
-    times = []
-    for _ in range(ARGS.repeats):
-        env.reset()  # untimed; keeps every repeat inside one episode
-        sync()
+    def repeat(self) -> float:
+        """Seconds per step over one repeat; the reset before it is not timed (one episode per repeat)."""
+        self.env.reset()
+        self.sync()
         start = time.perf_counter()
-        run(actions)
-        sync()
-        times.append((time.perf_counter() - start) / steps)
-        bar.update(1)
-    return times
+        self._run(self.actions)
+        self.sync()
+        return (time.perf_counter() - start) / len(self.actions)
 
 
-def time_numpy(config: UAVEnvConfig, los_all_zones: bool, bar: tqdm) -> list[float]:
-    env = NumpyUAVEnv(config, seed=ARGS.seed, los_all_zones=los_all_zones)
-    rng = np.random.default_rng(ARGS.seed)
-    actions = rng.integers(0, config.num_actions, (ARGS.numpy_steps, config.num_uavs))
-    env.reset()
-    for a in actions[: ARGS.warmup]:
-        env.step(a)
-    times = []
-    for _ in range(ARGS.repeats):
-        env.reset()
+class NumpyTask:
+    """Times NumpyUAVEnv.step, one scenario at a time."""
+
+    def __init__(self, config: UAVEnvConfig, los_all_zones: bool) -> None:
+        self.env = NumpyUAVEnv(config, seed=ARGS.seed, los_all_zones=los_all_zones)
+        rng = np.random.default_rng(ARGS.seed)
+        self.actions = rng.integers(0, config.num_actions, (ARGS.numpy_steps, config.num_uavs))
+        self.env.reset()
+        for a in self.actions[: ARGS.warmup]:
+            self.env.step(a)
+
+    def repeat(self) -> float:
+        self.env.reset()
         start = time.perf_counter()
-        for a in actions:
-            env.step(a)
-        times.append((time.perf_counter() - start) / len(actions))
-        bar.update(1)
-    return times
+        for a in self.actions:
+            self.env.step(a)
+        return (time.perf_counter() - start) / len(self.actions)
 
 
 def fmt_rate(x: float) -> str:
@@ -223,26 +225,37 @@ def main() -> None:
     result = {"machine": machine_info(devices), "settings": {**config.to_dict(), **{
         k: v for k, v in vars(ARGS).items() if k not in ("num_uavs", "num_antennas", "num_subpaths", "beamformer", "floorplan")
     }, "torch_steps_per_batch_size": steps_for}, "numpy": {}, "torch": []}
-    with tqdm(total=total, desc="bench_env", unit="repeat", file=sys.stderr) as bar:
-        for name, all_zones in numpy_variants:
-            bar.set_postfix_str(f"numpy {name}")
-            result["numpy"][name] = summary(time_numpy(config, all_zones, bar), 1, config.num_uavs)
-        reference = result["numpy"]["los_in_range"]["scenario_steps_per_s"]
-        for device in devices:
-            for b in ARGS.batch_sizes:
-                env = UAVNavigationEnv(config, num_envs=b, device=device, seed=ARGS.seed)
-                row = {"device": device, "batch_size": b, "steps_per_repeat": steps_for[b]}
-                for kind in ("env_step", "simulate_step"):
-                    bar.set_postfix_str(f"{device} B={b} {kind}")
-                    row[kind] = summary(time_torch(env, kind, steps_for[b], bar), b, config.num_uavs)
-                t_env, t_sim = row["env_step"]["median_step_s"], row["simulate_step"]["median_step_s"]
-                row["framework_overhead"] = (t_env - t_sim) / t_env
-                row["ratio_vs_numpy"] = row["env_step"]["scenario_steps_per_s"] / reference
-                result["torch"].append(row)
-                del env
-                if device == "cuda":
-                    torch.cuda.empty_cache()
+    # Every measurement is set up (and warmed up) first; then the repeats go round-robin over all of
+    # them, so a change in the machine's load (it is shared) hits numpy and torch alike.
+    tasks: dict[tuple, TorchTask | NumpyTask] = {}
+    for name, all_zones in numpy_variants:
+        tasks[("numpy", name)] = NumpyTask(config, all_zones)
+    for device in devices:
+        for b in ARGS.batch_sizes:
+            env = UAVNavigationEnv(config, num_envs=b, device=device, seed=ARGS.seed)
+            for kind in ("env_step", "simulate_step"):
+                tasks[(device, b, kind)] = TorchTask(env, kind, steps_for[b])
+    times: dict[tuple, list[float]] = {key: [] for key in tasks}
+    with tqdm(total=total, desc="bench_env", unit="run", file=sys.stderr) as bar:
+        for r in range(ARGS.repeats):
+            for key, task in tasks.items():
+                bar.set_postfix_str(f"repeat {r + 1}: {' '.join(map(str, key))}")
+                times[key].append(task.repeat())
+                bar.update(1)
+    for name, _ in numpy_variants:
+        result["numpy"][name] = summary(times[("numpy", name)], 1, config.num_uavs)
+    reference = result["numpy"]["los_in_range"]["scenario_steps_per_s"]
+    for device in devices:
+        for b in ARGS.batch_sizes:
+            row = {"device": device, "batch_size": b, "steps_per_repeat": steps_for[b]}
+            for kind in ("env_step", "simulate_step"):
+                row[kind] = summary(times[(device, b, kind)], b, config.num_uavs)
+            t_env, t_sim = row["env_step"]["median_step_s"], row["simulate_step"]["median_step_s"]
+            row["framework_overhead"] = (t_env - t_sim) / t_env
+            row["ratio_vs_numpy"] = row["env_step"]["scenario_steps_per_s"] / reference
+            result["torch"].append(row)
     result["wall_time_s"] = time.perf_counter() - wall_start
+    result["machine"]["load_average_at_end"] = os.getloadavg() if hasattr(os, "getloadavg") else None
     print_table(result)
     out = Path(ARGS.out)
     out.parent.mkdir(parents=True, exist_ok=True)
