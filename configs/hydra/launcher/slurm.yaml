@@ -24,9 +24,9 @@ mem_gb: 16               # the paper preset's replay buffer (50,000 scenario-ste
 nodes: 1
 tasks_per_node: 1
 array_parallelism: 64    # runs of the sweep that may run at once
-# SIGUSR1 arrives signal_delay_s before the timeout; train() checkpoints on SIGINT/SIGTERM (which
-# SLURM sends at the limit), and resume=<run dir>/checkpoint.pt continues a run. A requeue
-# (max_num_timeout > 0) would restart the run from scratch, so it stays 0.
+# submitit asks SLURM for SIGUSR2 signal_delay_s before the limit; at the limit SLURM sends SIGTERM,
+# on which train() finishes its batch and writes checkpoint.pt: resume=<run dir>/checkpoint.pt
+# continues the run. A requeue (max_num_timeout > 0) would restart it from scratch, so it stays 0.
 signal_delay_s: 120
 max_num_timeout: 0
 setup: null              # shell lines run before the job, e.g. ["source .venv/bin/activate"]
