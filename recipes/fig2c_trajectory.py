@@ -112,7 +112,7 @@ def main(cfg: DictConfig) -> None:
         F.plot_band(axes[2], t, curves[(m, "coverage")], style)
     axes[1].set_xlabel("time (s)")
     axes[1].set_ylabel("distance from take-off point (m), mean over UAVs")
-    axes[1].set_title(f"(b) distance from the take-off point, {F.band_note(len(runs['dqn']))}")
+    axes[1].set_title(f"(b) distance from the take-off point\n{F.band_note(len(runs['dqn']))}")
     axes[1].legend(loc="upper left")
     axes[2].set_xlabel("time (s)")
     axes[2].set_ylabel("covered fraction of zones")

@@ -62,11 +62,11 @@ def main(cfg: DictConfig) -> None:
         F.plot_sweep(axes, dts, stats, F.series_style(name))
     F.label_sweep_axes(axes, cfg.horizon_s, f"Fig. 3(a): convergence vs sampling duration, {cfg.speed_kmh:g} km/h",
                        len(reps))
+    note = "Silhouette image method of the paper: not reproducible (this simulator has no cameras)."
     if not ec3_ckpts:
-        axes[0].text(0.01, 0.02, f"DRL-EC3 {ec3_status}", transform=axes[0].transAxes, fontsize=7)
-    axes[0].text(0.01, 0.08, "silhouette image method: not reproducible (no cameras)", transform=axes[0].transAxes,
-                 fontsize=7)
+        note += f" DRL-EC3 {ec3_status}."
     fig.tight_layout()
+    fig.text(0.01, -0.01, note, fontsize=7, va="top")
     paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start, columns=F.SWEEP_COLUMNS,
                             env_config=base.to_dict(), dqn_checkpoints=dqn_ckpts, drl_ec3_checkpoints=ec3_ckpts,
                             drl_ec3_status=ec3_status, summary=summary)
