@@ -2,8 +2,9 @@
 
 This is what a user would write as a gymnasium-style env: the same physics as
 ``UAVNavigationEnv`` (design sections 2-4), written straight from the formulas, with full
-steering vectors, explicit precoding matrices W and a line-of-sight test of every UAV against
-every zone centre. No batching over scenarios, no precomputed visibility, no factorised trig.
+steering vectors, explicit precoding matrices W and a segment test against every wall for each
+UAV-zone pair in range (``los_all_zones=True``: for all K x M pairs). No batching over
+scenarios, no precomputed visibility, no factorised trig.
 Outputs use the torch env's flat keys (``simulate_step``) without the batch dimension.
 """
 
