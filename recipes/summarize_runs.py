@@ -1,0 +1,52 @@
+"""Summarise finished training runs as the README's markdown table.
+
+    python recipes/summarize_runs.py outputs/paper_table
+
+Reads every <folder>/*/metrics.json (written by recipes/dqn_train.py) and prints one row per
+(loss, observation): mean ± sample standard deviation over the training seeds found.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import statistics
+from pathlib import Path
+
+LOSS_ORDER = ["dqn", "double_dqn", "dueling_dqn", "vdn", "qmix"]
+
+
+def _fmt(values: list[float], digits: int) -> str:
+    if len(values) == 1:
+        return f"{values[0]:.{digits}f}"
+    return f"{statistics.mean(values):.{digits}f} ± {statistics.stdev(values):.{digits}f}"
+
+
+def summarize(folder: Path) -> str:
+    runs = collections.defaultdict(list)
+    for path in sorted(folder.glob("*/metrics.json")):
+        metrics = json.loads(path.read_text())
+        runs[(metrics["loss"], metrics["observation"])].append(metrics)
+    if not runs:
+        raise SystemExit(f"no */metrics.json under {folder}")
+    rows = [
+        "| loss | observation | seeds | coverage score | fairness | episode team reward | crash rate | train time |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    rank = {name: i for i, name in enumerate(LOSS_ORDER)}
+    for loss, obs in sorted(runs, key=lambda k: (k[1] != "rss", rank.get(k[0], len(rank)), k[0])):
+        ms = runs[(loss, obs)]
+        col = lambda key: [float(m[key]) for m in ms]  # noqa: E731
+        rows.append(
+            f"| {loss} | {obs} | {','.join(str(m['seed']) for m in ms)} | {_fmt(col('coverage_score'), 3)} "
+            f"| {_fmt(col('fairness'), 3)} | {_fmt(col('episode_reward'), 0)} | {_fmt(col('crash_rate'), 2)} "
+            f"| {_fmt(col('train_time_s'), 0)} s |"
+        )
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path, help="folder holding one sub-folder per run")
+    print(summarize(parser.parse_args().folder))
