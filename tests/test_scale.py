@@ -206,7 +206,7 @@ def test_cuda_end_to_end(tmp_path):
     loss, qnet, update, data = _update_parts(device="cuda")
     rb = make_buffer(1000, 16, 0.6, 0.4, False, None, seed=0, device="cuda")
     rb.extend(data)
-    assert rb.storage.device.type == "cuda"
+    assert rb.storage.device.type == "cuda" and rb.sampler.device.type == "cuda"  # PER trees on the GPU too
     sample = rb.sample()
     assert sample["observation"].device.type == "cuda"
     update(sample)  # warm-up (optimizer state)
