@@ -133,7 +133,8 @@ def test_num_workers_must_divide_num_envs(tmp_path):
 @pytest.mark.slow
 def test_two_workers_learn_like_one_on_small(tmp_path):
     """env=small, shipped defaults, 60,000 frames each: both reach greedy coverage >= 1.3x a random
-    policy's on the same held-out seeds, and within 30 % of each other (~6 minutes on 2 cores)."""
+    policy's on the same held-out seeds, and within 30 % of each other (~3 minutes on 2 cores;
+    measured 0.147 and 0.132 against random's 0.076)."""
     from tensordict.nn import TensorDictModuleBase
 
     from uav_torchrl.evaluation import evaluate_policy
