@@ -11,6 +11,7 @@ Writes config.yaml, checkpoint.pt, metrics.json, learning_curve.png and wandb/ i
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 
 import hydra
@@ -34,9 +35,9 @@ def main(cfg: DictConfig) -> None:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
-    finally:  # on error, or when resume wrote into the checkpoint's folder, drop Hydra's empty folder
-        if os.path.isdir(fresh) and not os.listdir(fresh):
-            os.rmdir(fresh)
+    finally:  # on error, or when resume wrote into the checkpoint's folder, drop Hydra's folder (only .hydra/ in it)
+        if os.path.isdir(fresh) and set(os.listdir(fresh)) <= {".hydra"}:
+            shutil.rmtree(fresh)
     if not metrics.get("interrupted"):
         print(f"coverage_score={metrics['coverage_score']:.4f} fairness={metrics['fairness']:.4f} "
               f"episode_reward={metrics['episode_reward']:.4g} train_time_s={metrics['train_time_s']:.0f} -> {run_dir}")

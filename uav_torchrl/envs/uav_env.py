@@ -259,7 +259,7 @@ class UAVNavigationEnv(EnvBase):
         previous, self._state = self._state, fresh
         covered = torch.zeros(B, c.num_zones, dtype=torch.bool, device=dev)
         out = self._slot_outputs(position_m, link, covered, torch.zeros(B, K, dtype=torch.bool, device=dev), None)
-        if mask is not None and self._obs and not bool(mask.all()):
+        if mask is not None and self._obs:  # no host sync on mask.all(): blend always
             keep = lambda new, old: torch.where(mask.reshape(B, *([1] * (new.dim() - 1))), new, old)  # noqa: E731
             self._state = {k: keep(v, previous[k]) for k, v in fresh.items()}
             out = {k: keep(v, self._obs[k]) for k, v in out.items()}
@@ -316,18 +316,21 @@ class UAVNavigationEnv(EnvBase):
                     f"mode expects a float tensor of shape {(self.num_envs, c.num_uavs, 2)} (direction rad, fraction)"
                 )
             bad = ~((action[..., 0] >= -math.pi) & (action[..., 0] <= math.pi) & (action[..., 1] >= 0) & (action[..., 1] <= 1))
-            if bool(bad.any()):
-                raise ValueError("('agents', 'action') out of range: direction must lie in [-pi, pi], fraction in [0, 1]")
+            self._raise_if(bad, "('agents', 'action') out of range: direction must lie in [-pi, pi], fraction in [0, 1]")
             return
         if action.dtype.is_floating_point or action.dtype == torch.bool or action.is_complex():
             raise ValueError(f"('agents', 'action') has dtype {action.dtype}: must be an integer tensor")
         if action.shape != (self.num_envs, c.num_uavs):
             raise ValueError(f"('agents', 'action') has shape {tuple(action.shape)}: expected {(self.num_envs, c.num_uavs)}")
         invalid = (action < 0) | (action >= c.num_actions)
-        if bool(invalid.any()):
-            raise ValueError(
-                f"('agents', 'action') holds {action[invalid][0].item()}: actions must lie in [0, {c.num_actions})"
-            )
+        self._raise_if(invalid, f"('agents', 'action') holds a value outside [0, {c.num_actions})", action)
+
+    def _raise_if(self, invalid: torch.Tensor, message: str, action: torch.Tensor | None = None) -> None:
+        """ValueError on CPU; on CUDA an asynchronous device assert, so the hot loop never syncs."""
+        if invalid.is_cuda:
+            torch._assert_async(~invalid.any(), message)
+        elif bool(invalid.any()):
+            raise ValueError(message if action is None else f"{message}: {action[invalid][0].item()}")
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(("agents", "action"))
