@@ -20,6 +20,7 @@ from uav_torchrl import figures as F
 
 NAME = "ablation_losses"
 LOSS_LABELS = {"dqn": "DQN", "double_dqn": "Double DQN", "dueling_dqn": "Dueling DQN", "vdn": "VDN", "qmix": "QMIX"}
+SHORT = {"dqn": "DQN", "double_dqn": "Double", "dueling_dqn": "Dueling", "vdn": "VDN", "qmix": "QMIX"}
 COLUMNS = ["series", "loss", "observation", "frames", "epoch", "mean", "ci_low", "ci_high", "n",
            "coverage_mean", "coverage_ci_low", "coverage_ci_high", "fairness_mean", "fairness_ci_low",
            "fairness_ci_high", "per_seed_coverage"]
@@ -79,12 +80,12 @@ def main(cfg: DictConfig) -> None:
     ax1.set_ylim(bottom=0)
     xs = list(range(len(bars)))
     for x, (key, cov, style) in zip(xs, bars):
-        err = [[cov["mean"] - cov["ci_low"]], [cov["ci_high"] - cov["mean"]]]
+        err = [[cov["mean"] - cov["ci_low"]], [cov["ci_high"] - cov["mean"]]] if cov["n"] > 1 else None
         ax2.bar(x, cov["mean"], yerr=err, capsize=3, color=style["color"], edgecolor="k", lw=0.6,
                 hatch="" if style["linestyle"] == "-" else "//", alpha=0.85)
-    ax2.set_xticks(xs, [f"{LOSS_LABELS.get(k.split('/')[0], k)}\n{k.split('/')[1]}" for k, _, _ in bars], fontsize=7)
+    ax2.set_xticks(xs, [f"{SHORT.get(k.split('/')[0], k)}\n{k.split('/')[1]}" for k, _, _ in bars], fontsize=7)
     ax2.set_ylabel("final coverage score (greedy, held-out)")
-    ax2.set_title("(b) final coverage, bars: 95 % t interval")
+    ax2.set_title("(b) final coverage" + (", bars: 95 % t interval" if len(reps) > 1 else ", 1 seed (no interval)"))
     ax2.set_ylim(bottom=0)
     fig.tight_layout()
     paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start, columns=COLUMNS,

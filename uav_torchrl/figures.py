@@ -500,10 +500,10 @@ def label_sweep_axes(axes, horizon_s: float, title: str, n: int) -> None:
                  transform=axes[0].get_yaxis_transform())
     axes[0].set_xlabel("sampling duration (decision interval, s)")
     axes[0].set_ylabel("convergence time (s)")
-    axes[0].set_ylim(bottom=0, top=horizon_s * 1.08)
+    axes[0].set_ylim(bottom=0, top=horizon_s * 1.08)  # convergence times lie in [0, horizon]
     axes[0].set_title(f"{title}\n{band_note(n)}")
     axes[0].legend(loc="lower right")
     axes[1].set_xlabel("sampling duration (decision interval, s)")
     axes[1].set_ylabel("coverage score (mean $F_m/T$)")
-    axes[1].set_ylim(bottom=0)
+    axes[1].set_ylim(0, min(1.0, axes[1].get_ylim()[1]))  # a t band from few seeds can overshoot [0, 1]
     axes[1].set_title("coverage score of the same episodes")
