@@ -54,7 +54,7 @@ def test_pathloss_association_and_power_split_agree_with_torch_and_by_hand():
     np.testing.assert_array_equal(physics.association(t_gain).numpy(), [0, 0, 0, 1, 1])
     expected_power = [20 / 3, 20 / 3, 20 / 3, 10.0, 10.0]
     np.testing.assert_allclose(link["power_w"], expected_power)
-    t_power = physics.power_allocation_w(physics.association(t_gain), cfg.num_bs, cfg.tx_power_w)
+    t_power = physics.power_allocation_w(physics.association(t_gain), cfg.tx_power_w)
     np.testing.assert_allclose(t_power.numpy(), expected_power, rtol=1e-6)
 
 

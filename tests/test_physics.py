@@ -51,7 +51,7 @@ def cell_links(uav_xy, *, num_bs, nt, beamformer, generator, alpha=0.0, rician_k
     distance, angle = physics.bs_geometry(uav_xy, BS_XY[:num_bs].double(), BROADSIDE[:num_bs].double(), 20.0, 10.0)
     gain = physics.large_scale_gain(distance, CARRIER_HZ, EXPONENT)  # [..., NB, K]
     serving = physics.association(gain)
-    power = physics.power_allocation_w(serving, num_bs, 20.0).double()
+    power = physics.power_allocation_w(serving, 20.0).double()
     coef, path_angle = physics.rician_paths(
         gain, angle, rician_k_db, subpaths, math.radians(spread_deg), generator
     )
@@ -128,10 +128,10 @@ def test_association_picks_the_nearest_bs(xy):
 
 def test_power_split_equals_tx_power_over_number_served():
     serving = torch.tensor([[0, 0, 1, 0, 1], [1, 1, 1, 1, 1]])
-    power = physics.power_allocation_w(serving, 2, 20.0)
+    power = physics.power_allocation_w(serving, 20.0)
     np.testing.assert_allclose(power[0].numpy(), [20 / 3, 20 / 3, 10, 20 / 3, 10], rtol=1e-6)
     np.testing.assert_allclose(power[1].numpy(), [4.0] * 5, rtol=1e-6)
-    assert physics.power_allocation_w(torch.zeros(1, dtype=torch.long), 1, 20.0).item() == pytest.approx(20.0)
+    assert physics.power_allocation_w(torch.zeros(1, dtype=torch.long), 20.0).item() == pytest.approx(20.0)
 
 
 # ----------------------------------------------------------------- steering, channel
@@ -216,7 +216,7 @@ def test_single_uav_mrt_snr_is_p_h2_over_noise():
     coef, path_angle = physics.rician_paths(beta, angle, generator=torch.Generator().manual_seed(7), **draws)
     h_sq = (reference_channel(coef, path_angle, 32).abs() ** 2).sum(-1)[:, 0, 0]  # |h|^2 by hand, [B]
     serving = torch.zeros(3, 1, dtype=torch.long)
-    power = physics.power_allocation_w(serving, 1, 20.0).double()
+    power = physics.power_allocation_w(serving, 20.0).double()
     assert power.flatten().tolist() == [20.0, 20.0, 20.0]
     received = physics.received_power_matrix_w(
         physics.precoded_gains(physics.gram_matrices(h), serving, "mrt"), serving, power
@@ -409,7 +409,7 @@ def test_every_function_accepts_extra_leading_batch_dims(device):
     gain = physics.large_scale_gain(distance, CARRIER_HZ, EXPONENT)
     assert physics.pathloss_db(distance, CARRIER_HZ, EXPONENT).shape == (*batch, nb, k)
     serving = physics.association(gain)
-    power = physics.power_allocation_w(serving, nb, 20.0)
+    power = physics.power_allocation_w(serving, 20.0)
     assert serving.shape == power.shape == (*batch, k)
     coef, path_angle = physics.rician_paths(gain, angle, 6.0, 8, math.radians(10), g)
     assert coef.shape == path_angle.shape == (*batch, nb, k, 9)

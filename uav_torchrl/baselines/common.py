@@ -23,7 +23,7 @@ from functools import lru_cache
 import torch
 
 from uav_torchrl import physics
-from uav_torchrl.envs import UAVEnvConfig
+from uav_torchrl.envs import UAVEnvConfig, base_stations
 from uav_torchrl.world import action_directions, coverage_table, covering_mask, crosses_walls, load_floorplan, zone_of
 from uav_torchrl.world import zone_centres_m
 
@@ -206,13 +206,11 @@ def los_sinr(position_m: torch.Tensor, config: UAVEnvConfig) -> torch.Tensor:
     SINR_k = R[k, k] / (sum_{j != k} R[k, j] + sigma^2).
     """
     c = config
-    nb = c.num_bs
-    bs_xy = torch.tensor([[0.0, 0.0], [c.area_m, c.area_m]], device=position_m.device)[:nb]
-    broadside = torch.tensor([math.pi / 4, -3 * math.pi / 4], device=position_m.device)[:nb]
+    bs_xy, broadside = base_stations(c, position_m.device)
     distance_m, angle = physics.bs_geometry(position_m, bs_xy, broadside, c.uav_altitude_m, c.bs_height_m)
     gain = physics.large_scale_gain(distance_m, c.carrier_hz, c.pathloss_exponent)  # [..., NB, K]
     serving = physics.association(gain)  # [..., K]
-    power_w = physics.power_allocation_w(serving, nb, c.tx_power_w)  # [..., K]
+    power_w = physics.power_allocation_w(serving, c.tx_power_w)  # [..., K]
     k = position_m.shape[-2]
     idx = serving[..., None, :].expand(*serving.shape[:-1], k, k)  # [..., k, j] -> b(j)
     beta_kj = torch.gather(gain.transpose(-1, -2), -1, idx)  # beta_{b(j), k}

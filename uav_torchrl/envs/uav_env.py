@@ -34,6 +34,14 @@ from uav_torchrl.world import (
 AGENT_FEATURES = 4  # per-UAV inputs: x / area, y / area, scaled RSS, link ok
 
 
+def base_stations(config: UAVEnvConfig, device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
+    """BS positions [NB, 2] in metres, at (0, 0) and (area_m, area_m), and the azimuth [NB] in rad of
+    each array's broadside, which points at the hall centre."""
+    corners = torch.tensor([[0.0, 0.0], [config.area_m, config.area_m]], device=device)
+    broadside = torch.tensor([math.pi / 4, -3 * math.pi / 4], device=device)
+    return corners[: config.num_bs], broadside[: config.num_bs]
+
+
 def scale_rss(rss_dbm: torch.Tensor) -> torch.Tensor:
     """Clip to the paper's bounds [-120, -40] dBm and map to [0, 1]."""
     low, high = physics.RSS_LOW_DBM, physics.RSS_HIGH_DBM
@@ -73,9 +81,7 @@ class UAVNavigationEnv(EnvBase):
         self.wall_map = rasterise_walls(floorplan.walls_m, c.area_m, c.grid_size).to(dev)
         self.coverage = coverage_table(floorplan.walls_m, c.area_m, c.grid_size, c.coverage_range_m).to(dev)
         self.directions = action_directions(c.num_actions).to(dev)
-        corners = torch.tensor([[0.0, 0.0], [c.area_m, c.area_m]])[: c.num_bs]
-        self.bs_xy_m = corners.to(dev)
-        self.broadside_rad = torch.tensor([math.pi / 4, -3 * math.pi / 4])[: c.num_bs].to(dev)
+        self.bs_xy_m, self.broadside_rad = base_stations(c, dev)
         self.noise_w = physics.noise_power_w(c.bandwidth_hz, c.noise_figure_db)
         self.sinr_threshold = 10.0 ** (c.sinr_threshold_db / 10.0)
         self.zones_per_disk = math.pi * c.coverage_range_m**2 / c.zone_m**2
@@ -164,7 +170,7 @@ class UAVNavigationEnv(EnvBase):
         )
         gain = physics.large_scale_gain(distance_m, c.carrier_hz, c.pathloss_exponent)  # [B, NB, K]
         serving = physics.association(gain)
-        power_w = physics.power_allocation_w(serving, c.num_bs, c.tx_power_w)
+        power_w = physics.power_allocation_w(serving, c.tx_power_w)
         coef, path_angle = physics.rician_paths(
             gain, angle_rad, c.rician_k_db, c.num_subpaths, math.radians(c.angular_spread_deg), self._generator
         )

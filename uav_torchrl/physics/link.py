@@ -27,7 +27,7 @@ def gram_matrices(h: torch.Tensor) -> torch.Tensor:
     return h.conj() @ h.transpose(-1, -2)
 
 
-def power_allocation_w(serving: torch.Tensor, num_bs: int, tx_power_w: float) -> torch.Tensor:
+def power_allocation_w(serving: torch.Tensor, tx_power_w: float) -> torch.Tensor:
     """Each BS splits tx_power_w equally over the UAVs it serves: serving [..., K] -> p_w [..., K]."""
     same_bs = (serving.unsqueeze(-1) == serving.unsqueeze(-2)).sum(-1)  # UAVs sharing each UAV's BS, [..., K]
     return tx_power_w / same_bs.to(torch.get_default_dtype())
