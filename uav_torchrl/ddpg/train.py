@@ -13,7 +13,6 @@ its checkpoint format helpers, its greedy evaluation and run-folder outputs.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import time
@@ -31,7 +30,7 @@ from tqdm import tqdm
 from uav_torchrl.ddpg.models import make_ec3_actor, make_ec3_critic
 from uav_torchrl.training import builders as B
 from uav_torchrl.training.checkpoint import FORMAT, save_checkpoint
-from uav_torchrl.training.train import _plot_learning_curve, _versions, greedy_evaluation
+from uav_torchrl.training.train import finish_run, greedy_evaluation
 
 ALGORITHM = "drl_ec3"
 REWARD_KEY = "ec3_reward"  # per-UAV mean of ("agents", "reward"): the team term minus the crash share
@@ -250,33 +249,10 @@ def train(cfg: DictConfig, run_dir: str, *, progress: bool = True) -> dict:
             signal.signal(sig, handler)
 
     # ---- final greedy evaluation on held-out seeds
-    final_seeds = [cfg.eval.final_seed_offset + i for i in range(cfg.eval.final_episodes)]
-    result = greedy_evaluation(actor, env_config, final_seeds, device)
-    metrics_out = {
-        **result["mean"],
-        "summary": result["summary"],
-        "eval_seeds": final_seeds,
-        "frames": frames,
-        "updates": updates,
-        "stopped_early": stopped_early,
-        "train_time_s": train_time_s,
-        "frames_per_s": frames / max(train_time_s, 1e-9),
-        "loss": ALGORITHM,
-        "observation": env_config.observation,
-        "reward": env_config.reward,
-        "seed": cfg.seed,
-        "versions": _versions(),
-        "timers": timeit.todict(percall=False),
-    }
-    tmp = os.path.join(run_dir, "metrics.json.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(metrics_out, fh, indent=2, default=float)
-    os.replace(tmp, os.path.join(run_dir, "metrics.json"))
-    _plot_learning_curve(history, os.path.join(run_dir, "learning_curve.png"),
-                         f"DRL-EC3 (DDPG), K={env_config.num_uavs}, {env_config.area_m:g} m area")
-    if logger is not None:
-        for k in ("coverage_score", "fairness", "episode_reward", "crash_rate", "energy_m"):
-            logger.log_scalar(f"final/{k}", result["mean"][k], step=frames)
-        if cfg.logger.backend == "wandb" and hasattr(logger, "experiment"):
-            logger.experiment.finish()
-    return metrics_out
+    return finish_run(
+        actor, env_config, cfg, device, run_dir, logger, history,
+        run_info={"frames": frames, "updates": updates, "stopped_early": stopped_early,
+                  "train_time_s": train_time_s, "loss": ALGORITHM},
+        title=f"DRL-EC3 (DDPG), K={env_config.num_uavs}, {env_config.area_m:g} m area",
+        logged=("coverage_score", "fairness", "episode_reward", "crash_rate", "energy_m"),
+    )

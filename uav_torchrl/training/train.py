@@ -10,7 +10,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import time
@@ -19,7 +18,6 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
 from torchrl._utils import timeit
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import SoftUpdate
 from tqdm import tqdm
 
@@ -384,31 +382,39 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
             signal.signal(sig, handler)
 
     # ---- final greedy evaluation on held-out seeds (the paper's test examples)
+    return finish_run(
+        actor, env_config, cfg, device, run_dir, logger, history,
+        run_info={"frames": frames, "updates": updates, "train_time_s": train_time_s, "loss": loss_name},
+        title=f"{loss_name}, {env_config.observation} observation, K={env_config.num_uavs}",
+        logged=("coverage_score", "fairness", "mean_sinr_db", "episode_reward", "crash_rate"),
+    )
+
+
+def finish_run(actor, env_config, cfg, device, run_dir, logger, history, run_info, title, logged) -> dict:
+    """Final greedy evaluation on cfg.eval's held-out seeds; writes metrics.json (atomically) and
+    learning_curve.png, logs ``logged`` metrics and closes W&B. Shared by the DQN and DDPG loops."""
     final_seeds = [cfg.eval.final_seed_offset + i for i in range(cfg.eval.final_episodes)]
     result = greedy_evaluation(actor, env_config, final_seeds, device)
     out = {
-        **{k: result["mean"][k] for k in result["mean"]},
+        **result["mean"],
         "summary": result["summary"],
         "eval_seeds": final_seeds,
-        "frames": frames,
-        "updates": updates,
-        "train_time_s": train_time_s,
-        "frames_per_s": frames / max(train_time_s, 1e-9),
-        "loss": loss_name,
+        **run_info,
+        "frames_per_s": run_info["frames"] / max(run_info["train_time_s"], 1e-9),
         "observation": env_config.observation,
         "reward": env_config.reward,
         "seed": cfg.seed,
         "versions": _versions(),
         "timers": timeit.todict(percall=False),
     }
-    with open(os.path.join(run_dir, "metrics.json.tmp"), "w") as fh:
+    tmp = os.path.join(run_dir, "metrics.json.tmp")
+    with open(tmp, "w") as fh:
         json.dump(out, fh, indent=2, default=float)
-    os.replace(os.path.join(run_dir, "metrics.json.tmp"), os.path.join(run_dir, "metrics.json"))
-    _plot_learning_curve(history, os.path.join(run_dir, "learning_curve.png"),
-                         f"{loss_name}, {env_config.observation} observation, K={env_config.num_uavs}")
+    os.replace(tmp, os.path.join(run_dir, "metrics.json"))
+    _plot_learning_curve(history, os.path.join(run_dir, "learning_curve.png"), title)
     if logger is not None:
-        for k in ("coverage_score", "fairness", "mean_sinr_db", "episode_reward", "crash_rate"):
-            logger.log_scalar(f"final/{k}", result["mean"][k], step=frames)
+        for k in logged:
+            logger.log_scalar(f"final/{k}", result["mean"][k], step=run_info["frames"])
         if hasattr(logger, "experiment") and cfg.logger.backend == "wandb":
             logger.experiment.finish()
     return out
