@@ -173,14 +173,22 @@ def train_dqn(overrides: Sequence[str], seed: int, cache_dir: str, log=print) ->
     """
     from uav_torchrl.training import train
 
-    cfg = _compose("dqn_train", ["logger=none", *overrides, f"seed={seed}"])
-    found = find_cached(cache_dir, "dqn", cfg, log)
-    run_dir = found or os.path.join(cache_dir, f"dqn_{_key(cfg)}")
+    return _train_cached("dqn", "dqn_train", train, overrides, seed, cache_dir, log,
+                         lambda cfg: f"{cfg.collector.total_frames} frames, {' '.join(overrides)}")
+
+
+def _train_cached(kind, config_name, train, overrides, seed, cache_dir, log, describe=None) -> str:
+    """Train ``configs/<config_name>.yaml`` + overrides with ``seed`` into
+    ``<cache_dir>/<kind>_<hash>``, or reuse a cached run that agrees; the checkpoint path."""
+    cfg = _compose(config_name, ["logger=none", *overrides, f"seed={seed}"])
+    found = find_cached(cache_dir, kind, cfg, log)
+    run_dir = found or os.path.join(cache_dir, f"{kind}_{_key(cfg)}")
     ckpt = os.path.join(run_dir, "checkpoint.pt")
+    label = {"dqn": "DQN", "ddpg": "DRL-EC3"}[kind]
     if found:
-        log(f"reusing DQN {run_dir} (seed {seed})")
+        log(f"reusing {label} {run_dir} (seed {seed})")
         return ckpt
-    log(f"training DQN seed {seed} -> {run_dir} ({cfg.collector.total_frames} frames, {' '.join(overrides)})")
+    log(f"training {label} seed {seed} -> {run_dir}" + (f" ({describe(cfg)})" if describe else ""))
     start = time.perf_counter()
     train(cfg, run_dir, progress=False)
     log(f"  trained in {time.perf_counter() - start:.0f} s")
@@ -202,18 +210,7 @@ def train_ddpg(overrides: Sequence[str], seed: int, cache_dir: str, log=print) -
     """Train DRL-EC3 (configs/ddpg_ec3_train.yaml + overrides) or reuse the cached run; the checkpoint path."""
     from uav_torchrl.ddpg.train import train
 
-    cfg = _compose("ddpg_ec3_train", ["logger=none", *overrides, f"seed={seed}"])
-    found = find_cached(cache_dir, "ddpg", cfg, log)
-    run_dir = found or os.path.join(cache_dir, f"ddpg_{_key(cfg)}")
-    ckpt = os.path.join(run_dir, "checkpoint.pt")
-    if found:
-        log(f"reusing DRL-EC3 {run_dir} (seed {seed})")
-        return ckpt
-    log(f"training DRL-EC3 seed {seed} -> {run_dir}")
-    start = time.perf_counter()
-    train(cfg, run_dir, progress=False)
-    log(f"  trained in {time.perf_counter() - start:.0f} s")
-    return ckpt
+    return _train_cached("ddpg", "ddpg_ec3_train", train, overrides, seed, cache_dir, log)
 
 
 def ddpg_checkpoints(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dict], cache_dir: str,
