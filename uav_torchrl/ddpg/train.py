@@ -30,7 +30,7 @@ from tqdm import tqdm
 from uav_torchrl.ddpg.models import make_ec3_actor, make_ec3_critic
 from uav_torchrl.training import builders as B
 from uav_torchrl.training.checkpoint import FORMAT, save_checkpoint
-from uav_torchrl.training.train import finish_run, greedy_evaluation
+from uav_torchrl.training.train import finish_run, periodic_evaluation
 
 ALGORITHM = "drl_ec3"
 REWARD_KEY = "ec3_reward"  # per-UAV mean of ("agents", "reward"): the team term minus the crash share
@@ -216,12 +216,8 @@ def train(cfg: DictConfig, run_dir: str, *, progress: bool = True) -> dict:
                     history["loss"].append({"frames": frames, "loss_value": metrics["train/loss_value"],
                                             "loss_actor": metrics["train/loss_actor"]})
                 if frames >= next_eval:
-                    with timeit("eval"):
-                        result = greedy_evaluation(actor, env_config, eval_seeds, device)
+                    periodic_evaluation(actor, env_config, eval_seeds, device, frames, metrics, history)
                     next_eval += cfg.eval.every_frames
-                    for k, v in result["mean"].items():
-                        metrics[f"eval/{k}"] = v
-                    history["eval"].append({"frames": frames, **result["mean"]})
                 if logger is not None:
                     for k, v in {**metrics, **timeit.todict(prefix="time")}.items():
                         logger.log_scalar(k, v, step=frames)

@@ -345,12 +345,8 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                 elapsed = time.perf_counter() - start
                 metrics["train/frames_per_s"] = (frames - (resume["frames"] if resume else 0)) / max(elapsed, 1e-9)
                 if frames >= next_eval or frames >= total_frames:
-                    with timeit("eval"):
-                        result = greedy_evaluation(actor, env_config, eval_seeds, device)
+                    periodic_evaluation(actor, env_config, eval_seeds, device, frames, metrics, history)
                     next_eval += cfg.eval.every_frames
-                    for k, v in result["mean"].items():
-                        metrics[f"eval/{k}"] = v
-                    history["eval"].append({"frames": frames, **result["mean"]})
                 if logger is not None:
                     for k, v in {**metrics, **timeit.todict(prefix="time")}.items():
                         logger.log_scalar(k, v, step=frames)
@@ -388,6 +384,15 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         title=f"{loss_name}, {env_config.observation} observation, K={env_config.num_uavs}",
         logged=("coverage_score", "fairness", "mean_sinr_db", "episode_reward", "crash_rate"),
     )
+
+
+def periodic_evaluation(actor, env_config, eval_seeds, device, frames, metrics, history) -> None:
+    """Greedy evaluation during training: adds eval/<metric> to ``metrics`` and a row to history["eval"]."""
+    with timeit("eval"):
+        result = greedy_evaluation(actor, env_config, eval_seeds, device)
+    for k, v in result["mean"].items():
+        metrics[f"eval/{k}"] = v
+    history["eval"].append({"frames": frames, **result["mean"]})
 
 
 def finish_run(actor, env_config, cfg, device, run_dir, logger, history, run_info, title, logged) -> dict:
