@@ -30,11 +30,11 @@ clean:
 	rm -rf $(VENV) outputs multirun
 
 # Every paper figure and the loss ablation at full fidelity (defaults of configs/recipe/*.yaml).
-# Trained checkpoints are cached in outputs/figures/cache and shared between figures;
+# Trained checkpoints are cached in outputs/figures/cache and shared between figures (a recipe
+# waits for another that is training the same entry, so `make -j2 figures` is safe);
 # the outputs land in outputs/figures/<recipe>/full/. ARGS are passed to every recipe.
 FIGURES := fig2a_coverage_vs_range fig2b_reward_vs_epoch fig2c_trajectory fig3a_convergence_vs_sampling \
            fig3c_uav_speed fig3b_learning_rate ablation_losses
-figures: $(STAMP)
-	for f in $(FIGURES); do \
-	  $(VPY) recipes/$$f.py hydra.run.dir=outputs/figures/$$f/full $(ARGS) || exit 1; \
-	done
+figures: $(FIGURES:%=figure-%)
+figure-%: $(STAMP)
+	$(VPY) recipes/$*.py hydra.run.dir=outputs/figures/$*/full $(ARGS)

@@ -230,3 +230,34 @@ def test_cache_reuses_only_agreeing_runs(tmp_path):
     assert not F.cached_run(str(run), other_lr, log=lambda *_: None)
     assert F.find_cached(str(tmp_path), "dqn", OmegaConf.create({"optim": {"lr": 0.001}, "seed": 1}),
                          log=lambda *_: None) is None
+
+
+def _fake_train(cfg, run_dir, progress=False):
+    """Stands in for the training loop: records the call, takes a while, writes a finished run."""
+    import time
+
+    from omegaconf import OmegaConf
+
+    os.makedirs(run_dir, exist_ok=True)
+    with open(os.path.join(os.path.dirname(run_dir), f"call_{os.getpid()}"), "w"):
+        pass
+    time.sleep(1.0)
+    OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"))
+    Path(run_dir, "metrics.json").write_text("{}")
+    Path(run_dir, "checkpoint.pt").write_bytes(b"x")
+
+
+def test_parallel_recipes_train_a_cache_entry_once(tmp_path):
+    """Two recipes asking for the same run at once (make -j2 figures): one trains, the other waits and reuses it."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    args = ("dqn", "dqn_train", _fake_train, ["collector.total_frames=1000"], 0, str(tmp_path), lambda *_: None)
+    procs = [ctx.Process(target=F._train_cached, args=args) for _ in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=120)
+    assert [p.exitcode for p in procs] == [0, 0]
+    assert len(list(tmp_path.glob("call_*"))) == 1
+    assert len([d for d in tmp_path.glob("dqn_*") if d.is_dir()]) == 1

@@ -22,6 +22,7 @@ What every figure recipe does the same way lives here:
 from __future__ import annotations
 
 import csv
+import fcntl
 import hashlib
 import json
 import math
@@ -152,7 +153,7 @@ def find_cached(cache_dir: str, prefix: str, cfg: DictConfig, log=print) -> str 
     if cached_run(own, cfg, log):
         return own
     for other in sorted(Path(cache_dir).glob(f"{prefix}_*")) if os.path.isdir(cache_dir) else []:
-        if str(other) != own and cached_run(str(other), cfg, lambda *_: None):
+        if other.is_dir() and str(other) != own and cached_run(str(other), cfg, lambda *_: None):
             return str(other)
     return None
 
@@ -181,18 +182,21 @@ def _train_cached(kind, config_name, train, overrides, seed, cache_dir, log, des
     """Train ``configs/<config_name>.yaml`` + overrides with ``seed`` into
     ``<cache_dir>/<kind>_<hash>``, or reuse a cached run that agrees; the checkpoint path."""
     cfg = _compose(config_name, ["logger=none", *overrides, f"seed={seed}"])
-    found = find_cached(cache_dir, kind, cfg, log)
-    run_dir = found or os.path.join(cache_dir, f"{kind}_{_key(cfg)}")
-    ckpt = os.path.join(run_dir, "checkpoint.pt")
+    own = os.path.join(cache_dir, f"{kind}_{_key(cfg)}")
     label = {"dqn": "DQN", "ddpg": "DRL-EC3"}[kind]
-    if found:
-        log(f"reusing {label} {run_dir} (seed {seed})")
-        return ckpt
-    log(f"training {label} seed {seed} -> {run_dir}" + (f" ({describe(cfg)})" if describe else ""))
-    start = time.perf_counter()
-    train(cfg, run_dir, progress=False)
-    log(f"  trained in {time.perf_counter() - start:.0f} s")
-    return ckpt
+    os.makedirs(cache_dir, exist_ok=True)
+    # recipes run in parallel (make -j2 figures) wait here for one another instead of training twice
+    with open(f"{own}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        found = find_cached(cache_dir, kind, cfg, log)
+        if found:
+            log(f"reusing {label} {found} (seed {seed})")
+            return os.path.join(found, "checkpoint.pt")
+        log(f"training {label} seed {seed} -> {own}" + (f" ({describe(cfg)})" if describe else ""))
+        start = time.perf_counter()
+        train(cfg, own, progress=False)
+        log(f"  trained in {time.perf_counter() - start:.0f} s")
+    return os.path.join(own, "checkpoint.pt")
 
 
 def dqn_checkpoints(given: Any, overrides: Sequence[str], reps: list[dict], cache_dir: str, log=print) -> list[str]:
