@@ -22,7 +22,8 @@ dqn:
 drl_ec3_checkpoint: null # DRL-EC3 checkpoint(s) trained on this env with action_mode=continuous
 drl_ec3:
   train: true            # train DRL-EC3 on this env when no checkpoint is given (cached)
-  overrides: [collector.max_train_time_s=1800, collector.total_frames=250000, eval.every_frames=1000000000, eval.final_episodes=2]
+  # a frame budget (the DDPG recipe's default), not a wall-clock one, so the run is reproducible from its seed
+  overrides: [collector.total_frames=102400, eval.every_frames=1000000000, eval.final_episodes=2]
 
 ranges_zones: [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
 policies: [dqn, random, greedy, lloyd, evolutionary, frontier]

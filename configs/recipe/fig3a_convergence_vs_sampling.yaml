@@ -24,7 +24,8 @@ dqn:
 drl_ec3_checkpoint: null
 drl_ec3:
   train: true
-  overrides: [collector.max_train_time_s=1800, collector.total_frames=250000, eval.every_frames=1000000000, eval.final_episodes=2]
+  # a frame budget (the DDPG recipe's default), not a wall-clock one, so the run is reproducible from its seed
+  overrides: [collector.total_frames=102400, eval.every_frames=1000000000, eval.final_episodes=2]
 
 speed_kmh: 10.0
 horizon_s: 200.0
