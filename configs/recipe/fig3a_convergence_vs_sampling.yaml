@@ -24,8 +24,10 @@ dqn:
 drl_ec3_checkpoint: null
 drl_ec3:
   train: true
-  # a frame budget (the DDPG recipe's default), not a wall-clock one, so the run is reproducible from its seed
-  overrides: [collector.total_frames=102400, eval.every_frames=1000000000, eval.final_episodes=2]
+  # a frame budget, not a wall-clock one, so the run is reproducible from its seed: 25,600 frames
+  # (128 episodes, 1,360 updates, ~5 min on one core) to fit make figures on 2 cores; it learns to
+  # hover at every budget tried (docs/drl_ec3.md), so more frames buy little
+  overrides: [collector.total_frames=25600, eval.every_frames=1000000000, eval.final_episodes=2]
 
 speed_kmh: 10.0
 horizon_s: 200.0

@@ -90,6 +90,9 @@ def train(cfg: DictConfig, run_dir: str, *, progress: bool = True) -> dict:
     """Train DRL-EC3; write config.yaml, checkpoint.pt, metrics.json, learning_curve.png (+ wandb/)."""
     validate_config(cfg)
     torch.set_num_threads(int(cfg.num_threads))
+    # Adam's moments and the actor's gradients drift into denormal floats (< 1.2e-38; ~12,000 of them
+    # after 1,360 updates), which made CPU updates several times slower as training went on
+    torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
     device = cfg.device
     os.makedirs(run_dir, exist_ok=True)
