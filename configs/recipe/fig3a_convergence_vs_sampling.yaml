@@ -24,10 +24,9 @@ dqn:
 drl_ec3_checkpoint: null
 drl_ec3:
   train: true
-  # a frame budget, not a wall-clock one, so the run is reproducible from its seed: 25,600 frames
-  # (128 episodes, 1,360 updates, ~5 min on one core) to fit make figures on 2 cores; it learns to
-  # hover at every budget tried (docs/drl_ec3.md), so more frames buy little
-  overrides: [collector.total_frames=25600, eval.every_frames=1000000000, eval.final_episodes=2]
+  # the DQN's budget (250,000 frames, ~12 min on one core), as a frame budget so that the run is
+  # reproducible from its seed (a wall-clock cap is not)
+  overrides: [collector.total_frames=250000, eval.every_frames=1000000000, eval.final_episodes=2]
 
 speed_kmh: 10.0
 horizon_s: 200.0

@@ -91,7 +91,7 @@ def train(cfg: DictConfig, run_dir: str, *, progress: bool = True) -> dict:
     validate_config(cfg)
     torch.set_num_threads(int(cfg.num_threads))
     # Adam's moments and the actor's gradients drift into denormal floats (< 1.2e-38; ~12,000 of them
-    # after 1,360 updates), which made CPU updates several times slower as training went on
+    # after 1,360 updates), which are slow on CPU: flushing them took an update from 218 to 39 ms
     torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
     device = cfg.device
