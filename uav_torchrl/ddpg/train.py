@@ -88,11 +88,19 @@ def ec3_checkpoint(env_config, cfg, actor, critic, extra: dict[str, Any]) -> dic
 
 def train(cfg: DictConfig, run_dir: str, *, progress: bool = True) -> dict:
     """Train DRL-EC3; write config.yaml, checkpoint.pt, metrics.json, learning_curve.png (+ wandb/)."""
+    # Adam's moments and the actor's gradients drift into denormal floats (< 1.2e-38; ~12,000 of them
+    # after 1,360 updates), slow on CPU: flushing them took 25,600 frames on the paper hall from 307 to
+    # 61 s. The flag is process-wide, so it is set back to torch's default afterwards.
+    torch.set_flush_denormal(True)
+    try:
+        return _train(cfg, run_dir, progress)
+    finally:
+        torch.set_flush_denormal(False)
+
+
+def _train(cfg: DictConfig, run_dir: str, progress: bool) -> dict:
     validate_config(cfg)
     torch.set_num_threads(int(cfg.num_threads))
-    # Adam's moments and the actor's gradients drift into denormal floats (< 1.2e-38; ~12,000 of them
-    # after 1,360 updates), which are slow on CPU: flushing them took an update from 218 to 39 ms
-    torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
     device = cfg.device
     os.makedirs(run_dir, exist_ok=True)
