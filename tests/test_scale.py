@@ -135,24 +135,9 @@ def test_two_workers_learn_like_one_on_small(tmp_path):
     """env=small, shipped defaults, 60,000 frames each: both reach greedy coverage >= 1.3x a random
     policy's on the same held-out seeds, and within 30 % of each other (~3 minutes on 2 cores;
     measured 0.147 and 0.132 against random's 0.076)."""
-    from tensordict.nn import TensorDictModuleBase
-
+    from uav_torchrl.baselines import RandomPolicy
+    from uav_torchrl.envs import UAVNavigationEnv
     from uav_torchrl.evaluation import evaluate_policy
-
-    class _Random(TensorDictModuleBase):  # uniform random moves, reseeded per episode
-        in_keys, out_keys = [], [("agents", "action")]
-
-        def __init__(self, config):
-            super().__init__()
-            self.config, self.gen = config, torch.Generator()
-
-        def set_seed(self, seed):
-            self.gen.manual_seed(seed)
-
-        def forward(self, td):
-            shape = (*td.batch_size, self.config.num_uavs)
-            td.set(("agents", "action"), torch.randint(0, self.config.num_actions, shape, generator=self.gen))
-            return td
 
     cov = {}
     for n in (1, 2):
@@ -163,7 +148,8 @@ def test_two_workers_learn_like_one_on_small(tmp_path):
         cov[n] = metrics["coverage_score"]
         print(f"num_workers={n}: coverage {cov[n]:.4f}, {metrics['frames_per_s']:.0f} frames/s")
     config = UAVEnvConfig.paper(**OmegaConf.to_container(cfg.env))
-    random_cov = evaluate_policy(_Random(config), config, metrics["eval_seeds"])["mean"]["coverage_score"]
+    random_policy = RandomPolicy(UAVNavigationEnv(config, num_envs=1, seed=0))  # reseeded per episode
+    random_cov = evaluate_policy(random_policy, config, metrics["eval_seeds"])["mean"]["coverage_score"]
     print(f"random: {random_cov:.4f}")
     assert min(cov.values()) >= 1.3 * random_cov
     assert abs(cov[1] - cov[2]) <= 0.3 * max(cov.values())

@@ -10,9 +10,9 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import open_dict
-from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import SoftUpdate
 
+from uav_torchrl.baselines import RandomPolicy
 from uav_torchrl.envs import UAVNavigationEnv
 from uav_torchrl.evaluation import evaluate_policy
 from uav_torchrl.objectives import available_losses
@@ -208,24 +208,6 @@ def test_unknown_loss_or_preset_is_a_compose_error():
         train(cfg, "/nonexistent/never", progress=False)
 
 
-class _Random(TensorDictModuleBase):
-    """Uniform random moves, reseeded per episode (the learning check's baseline)."""
-
-    in_keys, out_keys = [], [("agents", "action")]
-
-    def __init__(self, config):
-        super().__init__()
-        self.config, self.gen = config, torch.Generator()
-
-    def set_seed(self, seed):
-        self.gen.manual_seed(seed)
-
-    def forward(self, td):
-        shape = (*td.batch_size, self.config.num_uavs)
-        td.set(("agents", "action"), torch.randint(0, self.config.num_actions, shape, generator=self.gen))
-        return td
-
-
 @pytest.mark.slow
 def test_learning_check_small(tmp_path):
     """env=small, the shipped defaults, <= 5 minutes on 2 cores: greedy coverage >= 1.5x random's."""
@@ -235,7 +217,8 @@ def test_learning_check_small(tmp_path):
     metrics = train(cfg, str(tmp_path), progress=False)
     config = make_env_config(cfg.env)
     seeds = metrics["eval_seeds"]
-    random_cov = evaluate_policy(_Random(config), config, seeds)["mean"]["coverage_score"]
+    random_policy = RandomPolicy(UAVNavigationEnv(config, num_envs=1, seed=0))  # reseeded per episode
+    random_cov = evaluate_policy(random_policy, config, seeds)["mean"]["coverage_score"]
     print(f"learning check: DQN {metrics['coverage_score']:.4f} vs random {random_cov:.4f} "
           f"({metrics['coverage_score'] / random_cov:.2f}x) in {metrics['train_time_s']:.0f} s")
     assert metrics["train_time_s"] <= 300
