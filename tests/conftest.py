@@ -1,4 +1,4 @@
-"""Shared fixtures for the physics, world and env tests."""
+"""Shared fixtures of the test suite."""
 
 from __future__ import annotations
 
@@ -12,6 +12,16 @@ import yaml
 # second OpenMP thread made every transcendental call (sin, exp, log) on a 216-element tensor cost
 # ~15 ms in barrier waits (2 us with one thread) whenever other jobs kept the cores busy.
 torch.set_num_threads(1)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Every test starts with one thread, and a training run that sets its own count cannot leak it."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
 
 CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA is not available")
 DEVICES = ["cpu", pytest.param("cuda", marks=CUDA)]

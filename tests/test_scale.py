@@ -39,14 +39,6 @@ TINY = [
 ]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def cfg_for(*overrides: str, hydra: bool = False):
     with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
         return compose("dqn_train", overrides=[*TINY, "logger=none", *overrides], return_hydra_config=hydra)

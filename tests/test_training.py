@@ -27,14 +27,6 @@ LOSSES = ["dqn", "double_dqn", "dueling_dqn", "vdn", "qmix"]
 register_configs()
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """The pipeline runs with num_threads=1 (the shipped default); restore the suite's setting after."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
 # A tiny run: 8 scenarios x 8 steps per batch, 4 updates of 16 samples per batch.
 TINY = [
     "env=small", "collector.num_envs=8", "collector.frames_per_batch=64", "collector.total_frames=256",
