@@ -28,11 +28,11 @@ SINR_LOW_DB, SINR_HIGH_DB = -20.0, 30.0  # the per-UAV SINR scalar: clamp to thi
 class ViewTables:
     """Static data of the views for a pool of P floor plans (built once by ``view_tables``).
 
-    wall_windows [P N N, S S] uint8: the fine view's walls channel of a UAV in fine cell (row i,
-    column j) of plan P at row (P N + i) N + j (N = area / cell + 1 cells per side; outside: 1).
+    fine_walls [P, (N + 1) (N + 2h)] uint8: each plan's fine wall raster (N = area / cell + 1 cells
+    per side) padded with h = S // 2 outside columns on each side and one outside row on top (all 1).
     coarse_walls [P, G + p, p, mx]: the coarse walls channel laid out as the coarse grid of
     ``local_views`` (row q = u + p // 2 for the cell centred on zone row u, last row: outside;
-    column X = u + H at (X % p, X // p)).
+    column X = u + H at (X % p, X // p), H = (Sc // 2) p).
     """
 
     area_m: float
@@ -43,15 +43,16 @@ class ViewTables:
     coarse_size: int
     pool: int
     num_uavs: int
-    wall_windows: torch.Tensor
+    fine_walls: torch.Tensor
     coarse_walls: torch.Tensor
     cell_zone: torch.Tensor  # [N + 2h] long: zone holding each padded fine column's centre, G outside
     row_zone: torch.Tensor  # [N + 1] long: the same for the fine rows (row N: outside)
-    box_rows: torch.Tensor  # [G + p, G] 0/1: coarse grid row q sums zone rows u - p // 2 ... u + p // 2 (u = q - p // 2)
-    box_cols: torch.Tensor  # [G, p mx] 0/1: coarse grid column (X % p) mx + X // p sums the zones around u = X - H
+    box_rows: torch.Tensor  # [G + p - 1, G] 0/1: coarse grid row q sums zone rows q - p + 1 ... q (centred on u = q - p // 2)
+    box_cols: torch.Tensor  # [G, p W] 0/1: the zone columns summed by the stored coarse columns (X % p, m0 + w), X = u + H
+    box_first: int  # m0: the first stored column block X // p that can hold a zone (the others are 0)
 
     def to(self, device: torch.device | str) -> "ViewTables":
-        names = ("wall_windows", "coarse_walls", "cell_zone", "row_zone", "box_rows", "box_cols")
+        names = ("fine_walls", "coarse_walls", "cell_zone", "row_zone", "box_rows", "box_cols")
         moved = {k: getattr(self, k).to(device) for k in names}
         return ViewTables(**{**self.__dict__, **moved})
 
@@ -67,7 +68,7 @@ def view_tables(walls_m: torch.Tensor, config) -> ViewTables:
     fine = wall_cells(walls, config.area_m, cell)  # [P, N, N]
     n, h = fine.shape[-1], s // 2
     padded = F.pad(fine, (h, h, h, h), value=1.0)  # [P, N + 2h, N + 2h]
-    wall_windows = padded.unfold(1, s, 1).unfold(2, s, 1).reshape(-1, s * s)  # [P N N, S S]
+    fine_walls = torch.cat([F.pad(fine, (h, h), value=1.0), torch.ones(len(walls), 1, n + 2 * h)], 1)  # [P, N + 1, N + 2h]
     # coarse walls: the coarse cell centred on zone u covers fine cells r (u - p // 2) ... r (u + p // 2 + 1)
     big_h = (sc // 2) * pool
     pad = per_zone * (big_h + pool // 2)
@@ -86,17 +87,19 @@ def view_tables(walls_m: torch.Tensor, config) -> ViewTables:
     cols = F.pad(rows_part, (0, mx * pool - box.shape[-1]), value=1.0)  # [P, q_len + 1, mx p]
     coarse_walls = cols.reshape(len(walls), q_len + 1, mx, pool).transpose(2, 3)  # [P, q_len + 1, p, mx]
     zones = torch.arange(g)
-    near = lambda centre: ((zones[None, :] - centre[:, None]).abs() <= pool // 2).float()  # noqa: E731
-    box_rows = torch.cat([near(torch.arange(q_len) - pool // 2), torch.zeros(1, g)])  # [q_len + 1, G]
-    x = torch.arange(pool)[:, None] + pool * torch.arange(mx)[None, :]  # [p, mx]: X of column (phase, m)
-    box_cols = near((x - big_h).reshape(-1)).T.contiguous()  # [G, p mx]
+    near = lambda centre: ((zones[None, :] - centre[:, None]).abs() <= pool // 2).float()  # noqa: E731  [len, G]
+    box_rows = near(torch.arange(q_len) - pool // 2)  # [q_len, G]
+    m0, m1 = (big_h - pool // 2) // pool, (big_h + g - 1 + pool // 2) // pool  # blocks X // p that touch a zone
+    x = torch.arange(pool)[:, None] + pool * torch.arange(m0, m1 + 1)[None, :]  # [p, W]: X of (phase, m0 + w)
+    box_cols = near((x - big_h).reshape(-1)).T.contiguous()  # [G, p W]
     fine_pos = torch.arange(-h, n + h)
     inside = (fine_pos >= 0) & (fine_pos < n)
     cell_zone = torch.where(inside, (fine_pos // per_zone).clamp(max=g - 1), torch.full_like(fine_pos, g))
     row_zone = torch.cat([(torch.arange(n) // per_zone).clamp(max=g - 1), torch.tensor([g])])
     return ViewTables(
         float(config.area_m), zone, g, float(cell), s, sc, pool, int(config.num_uavs),
-        wall_windows.to(torch.uint8).contiguous(), coarse_walls.contiguous(), cell_zone, row_zone, box_rows, box_cols,
+        fine_walls.to(torch.uint8).reshape(len(walls), -1), coarse_walls.contiguous(), cell_zone, row_zone,
+        box_rows, box_cols, m0,
     )
 
 
@@ -134,49 +137,47 @@ def local_views(
     dtype = covered_count.dtype
     uncovered = covered_count == 0  # [N, M] bool
 
-    # fine view [N, K, 3, S, S], written in place: the walls from the plan's table of windows (one
-    # per fine cell); the other UAVs and the zones not covered as runs of a per-scenario uint8 grid
-    # [N, 2, n + 1, n + 2h] (last row and the side columns: outside), every value 0 or 1
+    # fine view [N, K, 3, S, S]: every channel on a per-scenario uint8 grid [3, N, n + 1, n + 2h]
+    # (channel-major; last row and the side columns: outside), every value 0 or 1: the plan's walls,
+    # the other UAVs and the zones not covered; every row of every view is a run of it
     cell = torch.round(position_m / t.cell_m).long().clamp(0, n - 1)  # [N, K, 2] (x, y)
-    view = torch.empty(nb, k, nc, s, s, dtype=dtype, device=dev)
-    window = (plan[:, None] * (n * n) + cell[..., 1] * n + cell[..., 0]).reshape(-1)  # [N K]
-    view[:, :, 0] = t.wall_windows.index_select(0, window).view(nb, k, s, s)
+    plane = height * width
+    grid = torch.zeros(nc, nb, height, width, dtype=torch.uint8, device=dev)
+    torch.index_select(t.fine_walls, 0, plan, out=grid[0].view(nb, -1))
     r = (n - 1) // g  # fine cells per zone; fine cell f lies in zone min(f // r, G - 1)
-    grid = torch.zeros(nb, 2, height, width, dtype=torch.uint8, device=dev)
-    inner = grid[:, 1, : r * g, h : h + r * g].unflatten(2, (g, r)).unflatten(1, (g, r))  # [N, G, r, G, r]
-    inner.copy_(uncovered.view(torch.uint8).reshape(nb, g, 1, g, 1).expand(nb, g, r, g, r))
-    grid[:, 1, r * g, h : h + r * g] = grid[:, 1, r * g - 1, h : h + r * g]  # the last cell row and column
-    grid[:, 1, : r * g + 1, h + r * g] = grid[:, 1, : r * g + 1, h + r * g - 1]
-    own = (b * 2 * height + cell[..., 1]) * width + cell[..., 0] + h  # [N, K]: channel 0 at the UAV's cell
-    grid.view(-1)[own.reshape(-1)] = 1
+    wide = uncovered.view(torch.uint8).reshape(nb, g, g, 1).expand(nb, g, g, r).reshape(nb, g, 1, g * r)  # columns r times
+    grid[2, :, : r * g, h : h + r * g].view(nb, g, r, g * r).copy_(wide.expand(nb, g, r, g * r))  # and rows r times
+    grid[2, :, r * g, h : h + r * g] = grid[2, :, r * g - 1, h : h + r * g]  # the last cell row and column
+    grid[2, :, : r * g + 1, h + r * g] = grid[2, :, : r * g + 1, h + r * g - 1]
+    own = (b * height + cell[..., 1]) * width + cell[..., 0] + h  # [N, K]: the UAV's cell in one channel
+    grid[1].view(-1)[own.reshape(-1)] = 1
     crowded = (own[:, :, None] == own[:, None, :]).sum(-1) > 1  # another UAV shares the UAV's own cell
     rows = cell[..., 1:2] - h + torch.arange(s, device=dev)  # [N, K, S]
     rows = torch.where((rows >= 0) & (rows < n), rows, torch.full_like(rows, n))
-    base = (b * (2 * height * width) + cell[..., 0])[..., None] + rows * width  # [N, K, S]
-    starts = torch.stack([base, base + height * width], 2)  # [N, K, 2, S]
-    view[:, :, 1:] = _runs(grid, starts, s)
+    base = (b * plane + cell[..., 0])[..., None] + rows * width  # [N, K, S] in channel 0
+    starts = base[:, :, None, :] + (torch.arange(nc, device=dev) * (nb * plane))[:, None]  # [N, K, 3, S]
+    view = _runs(grid, starts, s).to(dtype)  # [N, K, 3, S, S]
     view[:, :, 1, h, h] = crowded.to(dtype)  # the UAV itself sits in the centre cell
 
-    # coarse view: means of the zone channels over p x p zones (two 0/1 matrix products) on a grid whose column X = u + H (the cell centred on zone u) is stored at
-    # (X % p, X // p), so that a view row (Sc cells p zones apart) is a run of it
+    # coarse view: means of the zone channels over p x p zones (two 0/1 matrix products on the
+    # integer-valued channels: exact) on a grid whose column X = u + H (the cell centred on zone
+    # column u) is stored at (X % p, X // p), so that a view row (Sc cells p zones apart) is a run of it
     zone = (position_m / t.zone_m).floor().long().clamp(0, g - 1)  # [N, K, 2]
     count = torch.zeros(nb * g * g, device=dev).index_put_(
         ((b * (g * g) + zone[..., 1] * g + zone[..., 0]).reshape(-1),), torch.ones(nb * k, device=dev), accumulate=True
     )
     integer = torch.stack([count.reshape(nb, g * g), covered_count, uncovered.to(dtype), 2.0 * link_map]).reshape(4, nb, g, g)
-    # means: counts / (K - 1), F_m / (p^2 t), zones / p^2, 2 link / (2 p^2); the division commutes
-    # with the column sums, so it is applied between the two products, on the smaller tensor
+    q_len, big_h, (mx, nc) = g + p - 1, (sc // 2) * p, (t.coarse_walls.shape[-1], len(COARSE_CHANNELS))
+    m0, blocks = t.box_first, t.box_cols.shape[1] // p
+    box = torch.matmul(torch.matmul(t.box_rows, integer).reshape(-1, g), t.box_cols)  # [4 N q_len, p W]
+    # means: counts / (K - 1), F_m / (p^2 t), zones / p^2, 2 link / (2 p^2)
     divisor = torch.tensor([max(t.num_uavs - 1, 1), p * p, p * p, 2 * p * p], dtype=dtype, device=dev)
     divisor = divisor[:, None].repeat(1, nb)
     divisor[1] *= steps.reshape(nb).clamp_min(1.0)
-    rows_summed = torch.matmul(t.box_rows, integer) / divisor[..., None, None]  # [4, N, q_len + 1, G]
-    big_h, q_len, row_stride = (sc // 2) * p, g + p - 1, t.box_cols.shape[1]
-    mx, plane = row_stride // p, (q_len + 1) * row_stride
-    nc = len(COARSE_CHANNELS)
-    grid = torch.empty(nc, nb, q_len + 1, row_stride, device=dev)  # channel-major: channels 1-4 are one block
+    row_stride, plane = p * mx, (q_len + 1) * p * mx
+    grid = torch.zeros(nc, nb, q_len + 1, p, mx, device=dev)  # channel-major: channels 1-4 are one block
     torch.index_select(t.coarse_walls.reshape(t.coarse_walls.shape[0], -1), 0, plan, out=grid[0].view(nb, -1))
-    torch.matmul(rows_summed.reshape(-1, g), t.box_cols, out=grid[1:].view(-1, row_stride))
-    grid[1:].clamp_(max=1.0)  # float32 rounding of the means (1 + 1e-7)
+    torch.div(box.view(4, nb, q_len, p, blocks), divisor[..., None, None, None], out=grid[1:, :, :q_len, :, m0 : m0 + blocks])
     q_rows = zone[..., 1:2] + torch.arange(sc, device=dev) * p - big_h + p // 2  # [N, K, Sc]
     q_rows = torch.where((q_rows >= 0) & (q_rows < q_len), q_rows, torch.full_like(q_rows, q_len))
     column = (zone[..., 0] % p) * mx + zone[..., 0] // p  # [N, K]: where the UAV's first view column is stored
@@ -184,7 +185,7 @@ def local_views(
     starts = base[:, :, None, :] + (torch.arange(nc, device=dev) * (nb * plane))[:, None]  # [N, K, 5, Sc]
     coarse = _runs(grid, starts, sc)  # [N, K, 5, Sc, Sc]
     centre = coarse[:, :, 1, sc // 2, sc // 2]
-    coarse[:, :, 1, sc // 2, sc // 2] = (centre - 1.0 / max(t.num_uavs - 1, 1)).clamp_min(0.0)  # the UAV itself
+    coarse[:, :, 1, sc // 2, sc // 2] = (centre - 1.0 / max(t.num_uavs - 1, 1)).clamp(0.0, 1.0)  # the UAV itself
     return view, coarse
 
 
@@ -224,7 +225,7 @@ class RebuildViews(Transform):
             sub = tensordict.get(prefix) if prefix else tensordict
             lead = sub.batch_size
             flat = sub.reshape(-1)
-            tables = self.tables if self.tables.wall_windows.device == flat.device else self.tables.to(flat.device)
+            tables = self.tables if self.tables.fine_walls.device == flat.device else self.tables.to(flat.device)
             view, coarse = local_views(
                 tables, flat.get(("agents", "position_m")), flat.get("covered_count"), flat.get("steps"),
                 flat.get("link_map"), flat.get("plan_index"),
