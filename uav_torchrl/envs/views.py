@@ -133,14 +133,15 @@ def local_views(
     n = t.row_zone.shape[0] - 1  # fine cells per side
     width, height = n + 2 * h, n + 1
     plan = plan_index.reshape(nb).long()
-    b = torch.arange(nb, device=dev)[:, None]  # [N, 1]
+    idx = torch.int32  # flat indices below 2^31 (B up to about 4 x 10^5 at the defaults): half the traffic of int64
+    b = torch.arange(nb, dtype=idx, device=dev)[:, None]  # [N, 1]
     dtype = covered_count.dtype
     uncovered = covered_count == 0  # [N, M] bool
 
     # fine view [N, K, 3, S, S]: every channel on a per-scenario uint8 grid [3, N, n + 1, n + 2h]
     # (channel-major; last row and the side columns: outside), every value 0 or 1: the plan's walls,
     # the other UAVs and the zones not covered; every row of every view is a run of it
-    cell = torch.round(position_m / t.cell_m).long().clamp(0, n - 1)  # [N, K, 2] (x, y)
+    cell = torch.round(position_m / t.cell_m).to(idx).clamp(0, n - 1)  # [N, K, 2] (x, y)
     plane = height * width
     grid = torch.zeros(nc, nb, height, width, dtype=torch.uint8, device=dev)
     torch.index_select(t.fine_walls, 0, plan, out=grid[0].view(nb, -1))
@@ -152,17 +153,17 @@ def local_views(
     own = (b * height + cell[..., 1]) * width + cell[..., 0] + h  # [N, K]: the UAV's cell in one channel
     grid[1].view(-1)[own.reshape(-1)] = 1
     crowded = (own[:, :, None] == own[:, None, :]).sum(-1) > 1  # another UAV shares the UAV's own cell
-    rows = cell[..., 1:2] - h + torch.arange(s, device=dev)  # [N, K, S]
+    rows = cell[..., 1:2] - h + torch.arange(s, dtype=idx, device=dev)  # [N, K, S]
     rows = torch.where((rows >= 0) & (rows < n), rows, torch.full_like(rows, n))
     base = (b * plane + cell[..., 0])[..., None] + rows * width  # [N, K, S] in channel 0
-    starts = base[:, :, None, :] + (torch.arange(nc, device=dev) * (nb * plane))[:, None]  # [N, K, 3, S]
+    starts = base[:, :, None, :] + (torch.arange(nc, dtype=idx, device=dev) * (nb * plane))[:, None]  # [N, K, 3, S]
     view = _runs(grid, starts, s).to(dtype)  # [N, K, 3, S, S]
     view[:, :, 1, h, h] = crowded.to(dtype)  # the UAV itself sits in the centre cell
 
     # coarse view: means of the zone channels over p x p zones (two 0/1 matrix products on the
     # integer-valued channels: exact) on a grid whose column X = u + H (the cell centred on zone
     # column u) is stored at (X % p, X // p), so that a view row (Sc cells p zones apart) is a run of it
-    zone = (position_m / t.zone_m).floor().long().clamp(0, g - 1)  # [N, K, 2]
+    zone = (position_m / t.zone_m).floor().to(idx).clamp(0, g - 1)  # [N, K, 2]
     count = torch.zeros(nb * g * g, device=dev).index_put_(
         ((b * (g * g) + zone[..., 1] * g + zone[..., 0]).reshape(-1),), torch.ones(nb * k, device=dev), accumulate=True
     )
@@ -175,14 +176,15 @@ def local_views(
     divisor = divisor[:, None].repeat(1, nb)
     divisor[1] *= steps.reshape(nb).clamp_min(1.0)
     row_stride, plane = p * mx, (q_len + 1) * p * mx
-    grid = torch.zeros(nc, nb, q_len + 1, p, mx, device=dev)  # channel-major: channels 1-4 are one block
+    grid = torch.empty(nc, nb, q_len + 1, p, mx, device=dev)  # channel-major: channels 1-4 are one block
+    grid[1:].zero_()
     torch.index_select(t.coarse_walls.reshape(t.coarse_walls.shape[0], -1), 0, plan, out=grid[0].view(nb, -1))
     torch.div(box.view(4, nb, q_len, p, blocks), divisor[..., None, None, None], out=grid[1:, :, :q_len, :, m0 : m0 + blocks])
-    q_rows = zone[..., 1:2] + torch.arange(sc, device=dev) * p - big_h + p // 2  # [N, K, Sc]
+    q_rows = zone[..., 1:2] + torch.arange(sc, dtype=idx, device=dev) * p - big_h + p // 2  # [N, K, Sc]
     q_rows = torch.where((q_rows >= 0) & (q_rows < q_len), q_rows, torch.full_like(q_rows, q_len))
     column = (zone[..., 0] % p) * mx + zone[..., 0] // p  # [N, K]: where the UAV's first view column is stored
     base = q_rows * row_stride + (column + b * plane)[..., None]  # [N, K, Sc] in channel 0
-    starts = base[:, :, None, :] + (torch.arange(nc, device=dev) * (nb * plane))[:, None]  # [N, K, 5, Sc]
+    starts = base[:, :, None, :] + (torch.arange(nc, dtype=idx, device=dev) * (nb * plane))[:, None]  # [N, K, 5, Sc]
     coarse = _runs(grid, starts, sc)  # [N, K, 5, Sc, Sc]
     centre = coarse[:, :, 1, sc // 2, sc // 2]
     coarse[:, :, 1, sc // 2, sc // 2] = (centre - 1.0 / max(t.num_uavs - 1, 1)).clamp(0.0, 1.0)  # the UAV itself
