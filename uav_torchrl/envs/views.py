@@ -43,16 +43,15 @@ class ViewTables:
     coarse_size: int
     pool: int
     num_uavs: int
+    fine_cells: int  # N: fine cells per side
     fine_walls: torch.Tensor
     coarse_walls: torch.Tensor
-    cell_zone: torch.Tensor  # [N + 2h] long: zone holding each padded fine column's centre, G outside
-    row_zone: torch.Tensor  # [N + 1] long: the same for the fine rows (row N: outside)
     box_rows: torch.Tensor  # [G + p - 1, G] 0/1: coarse grid row q sums zone rows q - p + 1 ... q (centred on u = q - p // 2)
     box_cols: torch.Tensor  # [G, p W] 0/1: the zone columns summed by the stored coarse columns (X % p, m0 + w), X = u + H
     box_first: int  # m0: the first stored column block X // p that can hold a zone (the others are 0)
 
     def to(self, device: torch.device | str) -> "ViewTables":
-        names = ("fine_walls", "coarse_walls", "cell_zone", "row_zone", "box_rows", "box_cols")
+        names = ("fine_walls", "coarse_walls", "box_rows", "box_cols")
         moved = {k: getattr(self, k).to(device) for k in names}
         return ViewTables(**{**self.__dict__, **moved})
 
@@ -67,7 +66,6 @@ def view_tables(walls_m: torch.Tensor, config) -> ViewTables:
     pool = int(round(config.coarse_cell_m / zone))  # zones per coarse cell (validated odd)
     fine = wall_cells(walls, config.area_m, cell)  # [P, N, N]
     n, h = fine.shape[-1], s // 2
-    padded = F.pad(fine, (h, h, h, h), value=1.0)  # [P, N + 2h, N + 2h]
     fine_walls = torch.cat([F.pad(fine, (h, h), value=1.0), torch.ones(len(walls), 1, n + 2 * h)], 1)  # [P, N + 1, N + 2h]
     # coarse walls: the coarse cell centred on zone u covers fine cells r (u - p // 2) ... r (u + p // 2 + 1)
     big_h = (sc // 2) * pool
@@ -92,13 +90,9 @@ def view_tables(walls_m: torch.Tensor, config) -> ViewTables:
     m0, m1 = (big_h - pool // 2) // pool, (big_h + g - 1 + pool // 2) // pool  # blocks X // p that touch a zone
     x = torch.arange(pool)[:, None] + pool * torch.arange(m0, m1 + 1)[None, :]  # [p, W]: X of (phase, m0 + w)
     box_cols = near((x - big_h).reshape(-1)).T.contiguous()  # [G, p W]
-    fine_pos = torch.arange(-h, n + h)
-    inside = (fine_pos >= 0) & (fine_pos < n)
-    cell_zone = torch.where(inside, (fine_pos // per_zone).clamp(max=g - 1), torch.full_like(fine_pos, g))
-    row_zone = torch.cat([(torch.arange(n) // per_zone).clamp(max=g - 1), torch.tensor([g])])
     return ViewTables(
-        float(config.area_m), zone, g, float(cell), s, sc, pool, int(config.num_uavs),
-        fine_walls.to(torch.uint8).reshape(len(walls), -1), coarse_walls.contiguous(), cell_zone, row_zone,
+        float(config.area_m), zone, g, float(cell), s, sc, pool, int(config.num_uavs), n,
+        fine_walls.to(torch.uint8).reshape(len(walls), -1), coarse_walls.contiguous(),
         box_rows, box_cols, m0,
     )
 
@@ -130,7 +124,7 @@ def local_views(
     nb, k = position_m.shape[:2]
     g, s, sc, p, h = t.grid_size, t.view_size, t.coarse_size, t.pool, t.view_size // 2
     dev, nc = position_m.device, len(FINE_CHANNELS)
-    n = t.row_zone.shape[0] - 1  # fine cells per side
+    n = t.fine_cells
     width, height = n + 2 * h, n + 1
     plan = plan_index.reshape(nb).long()
     idx = torch.int32  # flat indices below 2^31 (B up to about 4 x 10^5 at the defaults): half the traffic of int64
