@@ -58,6 +58,7 @@ eval:
   seed_offset: 100000
   final_episodes: 10
   final_seed_offset: 200000
+  keep_best: false       # true: the final evaluation (and best_policy.pt) use the weights of the best periodic evaluation
 
 hydra:
   run:

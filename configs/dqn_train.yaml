@@ -47,6 +47,7 @@ eval:
   final_episodes: 25     # final evaluation episodes (metrics.json); paper: 50,000 test examples = 250 x 200
   final_seed_offset: 200000
   env: {}                # UAVEnvConfig overrides of the evaluation env (default: the training env)
+  keep_best: false       # true: the final evaluation (and best_policy.pt) use the weights of the best periodic evaluation
 
 checkpoint:
   every_frames: 50000

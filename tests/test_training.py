@@ -232,6 +232,27 @@ def test_load_policy(tmp_path):
         load_policy(str(tmp_path / "nope.pt"), env)
 
 
+def test_keep_best_selects_the_best_periodic_evaluation(tmp_path):
+    """eval.keep_best: the final evaluation and best_policy.pt hold the weights of the best periodic
+    evaluation (recomputed here from the saved file on the validation seeds); checkpoint.pt keeps the last."""
+    cfg = cfg_for("eval.every_frames=64", "eval.keep_best=true", "eval.seed_offset=400000", "eval.num_seeds=2",
+                  "collector.total_frames=384")
+    metrics = train(cfg, str(tmp_path), progress=False)
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    scores = {h["frames"]: h["coverage_score"] for h in ckpt["history"]["eval"]}
+    assert sorted(scores) == [64, 128, 192, 256, 320, 384]
+    first_best = max(scores, key=lambda f: (scores[f], -f))  # the earliest of the best
+    assert metrics["selected"] == {"file": "best_policy.pt", "frames": first_best,
+                                   "validation_coverage_score": pytest.approx(scores[first_best])}
+    config = make_env_config(cfg.env)
+    env = UAVNavigationEnv(config, num_envs=1, seed=0)
+    again = evaluate_policy(load_policy(str(tmp_path / "best_policy.pt"), env), config, seeds=[400000, 400001])
+    assert again["mean"]["coverage_score"] == pytest.approx(scores[first_best], abs=1e-6)
+    best = torch.load(tmp_path / "best_policy.pt", weights_only=True)
+    assert any(not torch.equal(best["model"][k], ckpt["model"][k]) for k in best["model"]) or first_best == 384
+    assert ckpt["frames"] == 384  # the resumable state is the last one
+
+
 @pytest.mark.parametrize(
     "overrides, message",
     [

@@ -31,7 +31,8 @@ buffer:
 collector:                   # measured budget: docs/training.md "Navigator" (recipes/bench_train.py)
   num_envs: 32
   frames_per_batch: 512      # 16 steps of 32 scenarios
-  total_frames: 400000       # projected 43 min on 2 quiet cores (bench_train: 154 frames/s at 16 updates per batch)
+  total_frames: 153600       # measured (docs/training.md "Navigator"): the greedy coverage peaks at 150-300 k frames and
+                             # falls after (400 k frames: 0.281 against 0.333 at 153.6 k, seed 0); about 9 min at 290 frames/s
   learning_starts: 4096
 
 optim:
@@ -46,8 +47,12 @@ shaping:
 curriculum:
   random_start_fraction: 0.5 # half the training resets take off anywhere, half above the BSs
 
-eval:
-  every_frames: 100000
-  num_seeds: 2
+eval:                        # validation: periodic greedy evaluations on seeds of their own (400000 + i) ...
+  every_frames: 25600
+  num_seeds: 4
+  seed_offset: 400000
+  keep_best: true            # ... select the policy of the best one (best_policy.pt; the coverage peaks, then falls)
+  final_episodes: 5          # test: the baselines' held-out seeds 100000-100004
+  final_seed_offset: 100000
   env:
     start: above_bs          # evaluation always on the paper preset's take-off

@@ -34,7 +34,7 @@ from uav_torchrl.training.checkpoint import (
 from uav_torchrl.training.replay_io import FILENAME as REPLAY_FILE, load_replay_buffer, save_replay_buffer
 from uav_torchrl.training.train import (
     StopSignals, check_learning_starts, check_resume_config, finish_run,
-    library_logs_through, periodic_evaluation,
+    library_logs_through, periodic_evaluation, select_best, track_best,
 )
 
 ALGORITHM = "drl_ec3"
@@ -174,6 +174,8 @@ def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: in
         load_replay_buffer(rb, os.path.join(ckpt_dir, resume["buffer_file"]), resume["frames"])
         frames, updates, batches = resume["frames"], resume["updates"], resume["batches"]
         elapsed_before, history = resume["elapsed_s"], resume["history"]
+    keep_best = bool(cfg.eval.get("keep_best", False))
+    best = resume.get("best") if resume else None
     start = time.perf_counter()
     next_eval = (frames // cfg.eval.every_frames + 1) * cfg.eval.every_frames
 
@@ -188,7 +190,7 @@ def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: in
                     "critic_optimizer": critic_optim.state_dict(), "noise": noise.state_dict(),
                     "collector_state": collector_state(collector, env),
                     "rng": {"torch": torch.get_rng_state()}, "buffer_file": REPLAY_FILE,
-                    "history": history,
+                    "history": history, "best": best,
                 }),
                 os.path.join(run_dir, "checkpoint.pt"),
             )
@@ -263,6 +265,8 @@ def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: in
                 if frames >= next_eval:
                     periodic_evaluation(actor, env_config, eval_seeds, device, frames, metrics, history)
                     next_eval += cfg.eval.every_frames
+                    if keep_best:
+                        best = track_best(best, frames, metrics["eval/coverage_score"], actor.state_dict())
                 if logger is not None:
                     for k, v in {**metrics, **timeit.todict(prefix="time")}.items():
                         logger.log_scalar(k, v, step=frames)
@@ -297,11 +301,15 @@ def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: in
         quiet_bar.close()
         collector.shutdown()
 
-    # ---- final greedy evaluation on held-out seeds
+    # ---- final greedy evaluation on held-out seeds, of the kept policy
+    run_info = {"frames": frames, "updates": updates, "stopped_early": stopped_early,
+                "train_time_s": train_time_s, "loss": ALGORITHM}
+    if keep_best and best is not None:
+        record = {k: v for k, v in ec3_checkpoint(env_config, cfg, actor, critic, {}).items() if k not in ("actor", "critic")}
+        run_info["selected"] = select_best(best, actor, record, "actor", run_dir)
     return finish_run(
         actor, env_config, cfg, device, run_dir, logger, history,
-        run_info={"frames": frames, "updates": updates, "stopped_early": stopped_early,
-                  "train_time_s": train_time_s, "loss": ALGORITHM},
+        run_info=run_info,
         title=f"DRL-EC3 (DDPG), K={env_config.num_uavs}, {env_config.area_m:g} m area",
         logged=("coverage_score", "fairness", "episode_reward", "crash_rate", "energy_m"),
         signals=stop,

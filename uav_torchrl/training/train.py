@@ -351,6 +351,8 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
             load_replay_buffer(rb, os.path.join(ckpt_dir, resume["buffer_file"]), resume["frames"])
         frames, updates, batches = resume["frames"], resume["updates"], resume["batches"]
         elapsed_before, history = resume["elapsed_s"], resume["history"]
+    keep_best = bool(cfg.eval.get("keep_best", False))
+    best = resume.get("best") if resume else None
 
     logger = B.make_logger(
         cfg.logger.backend, run_dir, cfg.logger.exp_name, mode=cfg.logger.get("mode", "offline"),
@@ -388,6 +390,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                     "buffer_dir": buffer_saved,
                     "buffer_file": buffer_file,
                     "history": history,
+                    "best": best,
                 },
                 os.path.join(run_dir, "checkpoint.pt"),
             )
@@ -417,7 +420,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                 rb.extend(data.select(*buffer_keys, strict=False))  # [num_envs, T]: the buffer transform flattens it
 
             # ---- learning
-            losses, qvalues = [], []
+            losses = []
             if frames >= learning_starts and num_updates > 0:
                 for _ in range(num_updates):
                     with timeit("sample"):
@@ -429,7 +432,6 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                         rb.update_tensordict_priority(sample)
                     updates += 1
                     losses.append(loss_value)
-                qvalues.append(sample["agents", "chosen_action_value"].mean() if ("agents", "chosen_action_value") in sample.keys(True) else torch.tensor(float("nan")))
 
             # ---- schedules: epsilon per frame, beta linearly in frames
             egreedy.step(n)
@@ -459,13 +461,14 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                                              "episode_reward": metrics["train/episode_reward"]})
                 if losses:
                     metrics["train/loss"] = torch.stack(losses).mean().item()
-                    metrics["train/q_value"] = qvalues[-1].item()
                     metrics["train/grad_norm"] = float(grad_norm)
                 elapsed = time.perf_counter() - start
                 metrics["train/frames_per_s"] = (frames - (resume["frames"] if resume else 0)) / max(elapsed, 1e-9)
                 if frames >= next_eval or frames >= total_frames:
                     periodic_evaluation(actor, eval_config, eval_seeds, device, frames, metrics, history)
                     next_eval += cfg.eval.every_frames
+                    if keep_best:
+                        best = track_best(best, frames, metrics["eval/coverage_score"], qnet.state_dict())
                 if logger is not None:
                     for k, v in {**metrics, **timeit.todict(prefix="time")}.items():
                         logger.log_scalar(k, v, step=frames)
@@ -499,11 +502,16 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         bar.close()
         quiet_bar.close()
 
-    # ---- final greedy evaluation on held-out seeds (the paper's test examples)
+    # ---- final greedy evaluation on held-out seeds (the paper's test examples), of the kept policy
+    run_info = {"frames": frames, "updates": updates, "train_time_s": train_time_s, "loss": loss_name,
+                "buffer_bytes_per_frame": buffer_bytes_per_frame(rb)}
+    if keep_best and best is not None:
+        record = {"format": FORMAT, "env_config": env_config.to_dict(), "cfg": OmegaConf.to_container(cfg, resolve=True),
+                  "model_cfg": B.model_record(model_cfg, dueling, env.observation_spec)}
+        run_info["selected"] = select_best(best, qnet, record, "model", run_dir)
     return finish_run(
         actor, eval_config, cfg, device, run_dir, logger, history,
-        run_info={"frames": frames, "updates": updates, "train_time_s": train_time_s, "loss": loss_name,
-                  "buffer_bytes_per_frame": buffer_bytes_per_frame(rb)},
+        run_info=run_info,
         title=f"{loss_name}, {env_config.observation} observation, K={env_config.num_uavs}",
         logged=("coverage_score", "fairness", "mean_sinr_db", "episode_reward", "crash_rate"),
         signals=stop,
@@ -526,6 +534,26 @@ def periodic_evaluation(actor, env_config, eval_seeds, device, frames, metrics, 
     for k, v in result["mean"].items():
         metrics[f"eval/{k}"] = v
     history["eval"].append({"frames": frames, **result["mean"]})
+
+
+BEST_FILE = "best_policy.pt"
+
+
+def track_best(best: dict | None, frames: int, score: float, weights: dict) -> dict:
+    """eval.keep_best: the weights of the best periodic greedy evaluation so far (a tie keeps the earlier)."""
+    if best is not None and score <= best["coverage_score"]:
+        return best
+    return {"frames": int(frames), "coverage_score": float(score),
+            "weights": {k: v.detach().clone() for k, v in weights.items()}}
+
+
+def select_best(best: dict, module: torch.nn.Module, record: dict, weights_key: str, run_dir: str) -> dict:
+    """Loads the kept weights into ``module`` (for the final evaluation) and writes them with ``record``
+    (the checkpoint's config fields) to run_dir/best_policy.pt, which ``load_policy`` reads like a
+    checkpoint; returns metrics.json's "selected" entry. checkpoint.pt keeps the last state (resume)."""
+    module.load_state_dict(best["weights"])
+    save_checkpoint({**record, weights_key: best["weights"], "frames": best["frames"]}, os.path.join(run_dir, BEST_FILE))
+    return {"file": BEST_FILE, "frames": best["frames"], "validation_coverage_score": best["coverage_score"]}
 
 
 def finish_run(actor, env_config, cfg, device, run_dir, logger, history, run_info, title, logged,
