@@ -15,7 +15,7 @@ resume: null             # a checkpoint.pt (or its run folder) of a stopped run:
 collector:
   num_envs: 32
   frames_per_batch: 256  # 8 env steps of the 32 scenarios per collection
-  total_frames: 131072   # 8,192 updates
+  total_frames: 262144   # 16,384 updates; with eval.keep_best (docs/drl_ec3.md: the greedy coverage peaks near 180 k frames, then falls)
   learning_starts: 4096
   max_train_time_s: null # wall-clock budget: stop collecting after this many seconds (then checkpoint + final eval)
 
@@ -58,7 +58,7 @@ eval:
   seed_offset: 100000
   final_episodes: 10
   final_seed_offset: 200000
-  keep_best: false       # true: the final evaluation (and best_policy.pt) use the weights of the best periodic evaluation
+  keep_best: true        # the final evaluation and best_policy.pt use the weights of the best periodic evaluation (seeds 100000-100003)
 
 hydra:
   run:
