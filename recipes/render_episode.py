@@ -1,4 +1,5 @@
-"""Animate one greedy episode of a trained checkpoint: ``python recipes/render_episode.py checkpoint=PATH out=episode.gif``.
+"""Animate one greedy episode of a trained checkpoint: ``python recipes/render_episode.py checkpoint=PATH out=episode.gif``
+(``still=trajectory.png`` also draws the whole trajectories of the episode as one picture).
 
 The hall (walls, base stations), every UAV with the trail of its last ``trail`` slots, and the
 covered fraction so far; written with matplotlib's FuncAnimation and PillowWriter.
@@ -61,8 +62,12 @@ def render(cfg: DictConfig) -> str:
         return [*trails, dots, title]
 
     FuncAnimation(fig, draw, frames=frames, blit=False).save(cfg.out, writer=PillowWriter(fps=int(cfg.fps)), dpi=int(cfg.dpi))
+    if cfg.get("still"):  # the last slot with every UAV's whole trajectory
+        cfg.trail = positions.shape[0]
+        draw(positions.shape[0] - 1)
+        fig.savefig(cfg.still, dpi=2 * int(cfg.dpi))
     plt.close(fig)
-    return str(cfg.out)
+    return str(cfg.out) + (f" and {cfg.still}" if cfg.get("still") else "")
 
 
 @hydra.main(config_path="../configs", config_name="render_episode", version_base="1.3")
