@@ -391,3 +391,24 @@ def test_navigator_beats_lloyd_on_a_small_hall(tmp_path):
     lloyd = evaluate_policy(make_baseline("lloyd", env), config, seeds)
     assert nav["mean"]["coverage_score"] > lloyd["mean"]["coverage_score"]
     assert nav["mean"]["crash_rate"] <= 0.01
+
+
+def test_shipped_checkpoint_flies_any_hall_without_a_crash():
+    """checkpoints/navigator_paper_hall.pt (trained on the paper hall, K = 32) loads into an env with
+    K = 12 on a generated plan and flies a whole greedy episode there: every move legal (masked),
+    none cancelled, and some UAV leaves its take-off zone."""
+    from pathlib import Path
+
+    from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
+    from uav_torchrl.evaluation import run_episode
+    from uav_torchrl.training import load_checkpoint, load_policy
+
+    path = str(Path(__file__).resolve().parents[1] / "checkpoints" / "navigator_paper_hall.pt")
+    saved = load_checkpoint(path)
+    assert saved["model_cfg"]["name"] == "navigator" and saved["model_cfg"]["masked"]
+    config = UAVEnvConfig.paper(num_uavs=12, floorplan="generated", plan_pool_size=2, observation="local")
+    env = UAVNavigationEnv(config, num_envs=1, seed=123)
+    episode = run_episode(load_policy(path, env), env)
+    assert float(episode["crash_rate"].max()) == 0.0
+    moved_m = (episode["positions_m"][-1] - episode["positions_m"][0]).norm(dim=-1)
+    assert float(moved_m.max()) > 2 * config.zone_m
