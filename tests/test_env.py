@@ -243,7 +243,9 @@ def test_zf_single_cell_env_has_no_interference_and_rzf_little():
         if bf == "zf":
             assert (interference[bf] <= 1e-6 * signal).all()
             np.testing.assert_allclose((link["sinr"] * NOISE_W).numpy(), signal.numpy(), rtol=1e-5)
-    assert (interference["rzf"] > 0).all() and (interference["rzf"] > 1e3 * interference["zf"]).all()
+    # RZF leaks: far above ZF's rounding level in total (per UAV it can come within 1e3 of it where
+    # RZF nearly equals ZF: 985x for one of the 96 UAVs on an AMD EPYC's BLAS)
+    assert (interference["rzf"] > 0).all() and interference["rzf"].sum() > 1e6 * interference["zf"].sum()
     assert interference["rzf"].sum() < 0.05 * interference["mrt"].sum()
     assert (interference["mrt"] > 0).all()
 
