@@ -127,7 +127,10 @@ def local_views(
     n = t.fine_cells
     width, height = n + 2 * h, n + 1
     plan = plan_index.reshape(nb).long()
-    idx = torch.int32  # flat indices below 2^31 (B up to about 4 x 10^5 at the defaults): half the traffic of int64
+    # flat indices into the two grids (fine 3 N height width, coarse 5 N (G + p) (G + 2H + p) elements):
+    # int32 (half the traffic of int64) where they stay below 2^31, i.e. up to about 10^5 scenarios
+    size = nb * (3 * height * width + 5 * (g + p) * (g + 2 * (sc // 2) * p + p))
+    idx = torch.int32 if size < 2**31 else torch.int64
     b = torch.arange(nb, dtype=idx, device=dev)[:, None]  # [N, 1]
     dtype = covered_count.dtype
     uncovered = covered_count == 0  # [N, M] bool
