@@ -360,6 +360,10 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         config=OmegaConf.to_container(cfg, resolve=True),
     )
 
+    # what a checkpoint says about the run (best_policy.pt carries it too)
+    record = {"format": FORMAT, "env_config": env_config.to_dict(), "cfg": OmegaConf.to_container(cfg, resolve=True),
+              "model_cfg": B.model_record(model_cfg, dueling, env.observation_spec)}
+
     def checkpoint() -> None:
         """The full run state, the replay buffer included: memmap dumps (buffer.on_disk=true) or the
         compact replay_buffer.pt of replay_io, written before checkpoint.pt (which names its frames)."""
@@ -374,10 +378,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
             single = num_workers == 1
             save_checkpoint(
                 {
-                    "format": FORMAT,
-                    "env_config": env_config.to_dict(),
-                    "cfg": OmegaConf.to_container(cfg, resolve=True),
-                    "model_cfg": B.model_record(model_cfg, dueling, env.observation_spec),
+                    **record,
                     "frames": frames, "updates": updates, "batches": batches,
                     "elapsed_s": elapsed_before + (time.perf_counter() - start),
                     "model": qnet.state_dict(),
@@ -506,8 +507,6 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     run_info = {"frames": frames, "updates": updates, "train_time_s": train_time_s, "loss": loss_name,
                 "buffer_bytes_per_frame": buffer_bytes_per_frame(rb)}
     if keep_best and best is not None:
-        record = {"format": FORMAT, "env_config": env_config.to_dict(), "cfg": OmegaConf.to_container(cfg, resolve=True),
-                  "model_cfg": B.model_record(model_cfg, dueling, env.observation_spec)}
         run_info["selected"] = select_best(best, qnet, record, "model", run_dir)
     return finish_run(
         actor, eval_config, cfg, device, run_dir, logger, history,
