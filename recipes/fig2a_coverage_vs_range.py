@@ -2,9 +2,9 @@
 (the LP of baselines/flight_bound.py, cached per config) and the static greedy placement (which ignores
 the flight from the take-off corners, so it is no bound).
 
-    python recipes/fig2a_coverage_vs_range.py                         # full fidelity (trains the DQN, DRL-EC3)
+    python recipes/fig2a_coverage_vs_range.py                         # full fidelity (trains the DQN, navigator, DRL-EC3)
     python recipes/fig2a_coverage_vs_range.py seeds=3 quick=true hydra.run.dir=/tmp/fig2a
-    python recipes/fig2a_coverage_vs_range.py "checkpoints={dqn: [a.pt, b.pt, c.pt], drl_ec3: ec3.pt}"
+    python recipes/fig2a_coverage_vs_range.py "checkpoints={dqn: [a.pt, b.pt, c.pt], navigator: nav.pt, drl_ec3: ec3.pt}"
 
 Writes fig2a_coverage_vs_range.{png,csv,json} into the run folder. CSV: one row per method and
 range: method, range_zones, range_m, coverage_mean, coverage_ci_low, coverage_ci_high, n,
@@ -26,12 +26,13 @@ NAME = "fig2a_coverage_vs_range"
 @hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
 def main(cfg: DictConfig) -> None:
     start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
-    policies, overrides, dqn_ckpts, base, ec3_ckpts, ec3_status = F.learned_policies(cfg, env_cfg, reps)
+    learned = F.learned_policies(cfg, env_cfg, reps)
+    policies, base = learned.policies, learned.base
 
-    from uav_torchrl.baselines import coverage_upper_bound, make_baseline, solve_flight_bound
-    from uav_torchrl.envs import UAVNavigationEnv
+    from uav_torchrl.baselines import coverage_upper_bound, solve_flight_bound
 
     zone = base.zone_m
+    options = OmegaConf.to_container(cfg.baseline_options, resolve=True)
     per_point: dict[str, list[list[dict]]] = {p: [] for p in policies}
     bound: list[list[float]] = []
     flight: list[list[float]] = []
@@ -40,16 +41,7 @@ def main(cfg: DictConfig) -> None:
         for name in policies:
             values = []
             for rep in reps:
-                if name == "dqn":
-                    policy = F.load_dqn(dqn_ckpts[rep["index"]], config)
-                    econf = config
-                elif name == "drl_ec3":
-                    econf = F.ec3_config(config, ec3_ckpts[rep["index"]])
-                    policy = F.load_ddpg(ec3_ckpts[rep["index"]], config)
-                else:
-                    econf = config
-                    options = OmegaConf.to_container(cfg.baseline_options, resolve=True).get(name, {})
-                    policy = make_baseline(name, UAVNavigationEnv(config, num_envs=1, seed=rep["eval_seeds"][0]), **options)
+                policy, econf = F.policy_for(name, config, rep, learned, options.get(name))
                 values.append(F.evaluate(policy, econf, rep["eval_seeds"]))
             per_point[name].append(values)
             print(f"R_c={r:.2f} zones {name:13s} coverage={F.band(v['coverage_score'] for v in values)['mean']:.3f}")
@@ -95,13 +87,12 @@ def main(cfg: DictConfig) -> None:
     ax.set_ylim(bottom=0)
     ax.set_title(f"Fig. 2(a): coverage vs range, K={base.num_uavs}, {F.band_note(len(reps))}")
     ax.legend(loc="upper left", ncol=1, framealpha=0.9)
-    if not ec3_ckpts:
-        ax.text(0.99, 0.02, f"DRL-EC3 {ec3_status}", transform=ax.transAxes, ha="right", va="bottom", fontsize=7)
+    if not learned.drl_ec3:
+        ax.text(0.99, 0.02, f"DRL-EC3 {learned.drl_ec3_status}", transform=ax.transAxes, ha="right", va="bottom", fontsize=7)
     paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start,
                             columns=["method", "range_zones", "range_m", "coverage_mean", "coverage_ci_low",
                                      "coverage_ci_high", "n", "fairness_mean", "per_seed"],
-                            env_config=base.to_dict(), dqn_checkpoints=dqn_ckpts, drl_ec3_checkpoints=ec3_ckpts,
-                            drl_ec3_status=ec3_status, summary=summary)
+                            env_config=base.to_dict(), **learned.record(), summary=summary)
     print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
 
 

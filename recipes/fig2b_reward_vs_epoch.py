@@ -1,11 +1,13 @@
-"""Paper Fig. 2(b): accumulated reward per epoch of the DQN, mean over seeds with 95 % bands.
+"""Paper Fig. 2(b): accumulated reward per epoch of the paper DQN and the navigator, mean over seeds
+with 95 % bands.
 
     python recipes/fig2b_reward_vs_epoch.py
     python recipes/fig2b_reward_vs_epoch.py seeds=1 quick=true hydra.run.dir=/tmp/fig2b
     python recipes/fig2b_reward_vs_epoch.py checkpoint=[a.pt,b.pt,c.pt]     # histories of trained runs
 
-Writes fig2b_reward_vs_epoch.{png,csv,json}. CSV: one row per series and epoch: series
-(train_reward | train_coverage | eval_coverage), epoch, frames, mean, ci_low, ci_high, n.
+Writes fig2b_reward_vs_epoch.{png,csv,json}. CSV: one row per method (dqn | navigator), series
+(train_reward | train_coverage | eval_coverage) and epoch: method, series, epoch, frames, mean,
+ci_low, ci_high, n. Each method's reward is its own training reward (the JSON's runs say which).
 """
 
 from __future__ import annotations
@@ -29,17 +31,13 @@ def per_epoch(hist: list[dict], key: str, num_envs: int, steps: int) -> dict[flo
     return out
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
-    overrides = F.env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
-    ckpts = F.dqn_checkpoints(cfg.checkpoints.dqn, overrides, reps, cfg.cache_dir)
-
+def curves_of(paths: list[str]) -> tuple[dict[str, list[dict[float, float]]], list[dict]]:
+    """Per-seed {epoch: value} curves of the training histories in ``paths`` and what each run was."""
     from uav_torchrl.training import load_checkpoint
 
     curves: dict[str, list[dict[float, float]]] = {"train_reward": [], "train_coverage": [], "eval_coverage": []}
     meta = []
-    for path in ckpts:
+    for path in paths:
         ck = load_checkpoint(path)
         hist, steps = ck["history"], ck["env_config"]["episode_steps"]
         num_envs = ck["cfg"]["collector"]["num_envs"]
@@ -48,55 +46,80 @@ def main(cfg: DictConfig) -> None:
         curves["eval_coverage"].append({h["frames"] / steps: float(h["coverage_score"]) for h in hist["eval"]})
         meta.append({"checkpoint": path, "num_envs": num_envs, "episode_steps": steps, "frames": ck["frames"],
                      "reward": ck["env_config"]["reward"], "lr": ck["cfg"]["optim"]["lr"]})
+    return curves, meta
 
-    rows, stats = [], {}
-    for name, per_seed in curves.items():
-        epochs = sorted(set.intersection(*(set(c) for c in per_seed))) if per_seed else []
-        stats[name] = (epochs, [F.band(c[e] for c in per_seed) for e in epochs])
-        for e, s in zip(*stats[name]):
-            rows.append({"series": name, "epoch": e, "frames": e * meta[0]["episode_steps"], **s})
+
+@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
+    overrides = F.env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
+    runs = {"dqn": F.dqn_checkpoints(cfg.checkpoints.dqn, overrides, reps, cfg.cache_dir)}
+    if "navigator" in cfg.learned:
+        runs["navigator"] = F.navigator_checkpoints(cfg, env_cfg, reps)[1]  # the training checkpoints (history)
+
+    rows, stats, meta = [], {}, {}
+    for method, paths in runs.items():
+        curves, meta[method] = curves_of(paths)
+        for name, per_seed in curves.items():
+            epochs = sorted(set.intersection(*(set(c) for c in per_seed))) if per_seed else []
+            stats[method, name] = (epochs, [F.band(c[e] for c in per_seed) for e in epochs])
+            for e, s in zip(*stats[method, name]):
+                rows.append({"method": method, "series": name, "epoch": e,
+                             "frames": e * meta[method][0]["episode_steps"], **s})
 
     plt = F.apply_style()
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
-    e, s = stats["train_reward"]
-    F.plot_band(ax1, e, s, {**F.series_style("dqn"), "label": "DQN, training episodes (epsilon-greedy)", "marker": None})
-    if e and e[-1] >= cfg.paper_knee_epoch:
-        ax1.axvline(cfg.paper_knee_epoch, color="0.4", ls=":", lw=1, label=f"paper: flattens after ~{cfg.paper_knee_epoch}")
-    ax1.set_xlabel("epoch (training episodes of one scenario)")
-    ax1.set_ylabel("accumulated reward per episode")
-    ax1.set_title(f"Fig. 2(b): '{meta[0]['reward']}' reward summed over {meta[0]['episode_steps']} slots\n"
-                  f"{F.band_note(len(reps))}")
-    ax1.legend(loc="lower right")
-    for i, (name, label) in enumerate((("train_coverage", "training episodes (epsilon-greedy)"),
-                                       ("eval_coverage", "greedy, held-out seeds"))):
-        e, s = stats[name]
-        if e:
-            F.plot_band(ax2, e, s, {**F.series_style("dqn" if i == 0 else "drl_ec3"), "label": label,
-                                    "marker": None if i == 0 else "o"})
-    ax2.set_xlabel("epoch (training episodes of one scenario)")
-    ax2.set_ylabel("coverage score (mean $F_m/T$)")
-    ax2.set_title("coverage score of the same runs")
-    ax2.legend(loc="lower right")
+    fig, axes = plt.subplots(1, len(runs) + 1, figsize=(5 * (len(runs) + 1), 3.8))
+    cov_ax = axes[-1]
+    for ax, method, letter in zip(axes, runs, "ab"):  # each method's own training reward, on its own axis
+        style = F.series_style(method)
+        e, s = stats[method, "train_reward"]
+        F.plot_band(ax, e, s, {**style, "label": f"{style['label']}, training episodes (epsilon-greedy)",
+                               "marker": None})
+        if method == "dqn" and e and e[-1] >= cfg.paper_knee_epoch:
+            ax.axvline(cfg.paper_knee_epoch, color="0.4", ls=":", lw=1,
+                       label=f"paper: flattens after ~{cfg.paper_knee_epoch}")
+        ax.set_xlabel("epoch (training episodes of one scenario)")
+        ax.set_ylabel(f"accumulated '{meta[method][0]['reward']}' reward per episode")
+        title = "Fig. 2(b): " if letter == "a" else ""
+        ax.set_title(f"({letter}) {title}{style['label']}, reward summed over {meta[method][0]['episode_steps']} slots\n"
+                     f"{F.band_note(len(reps))}", fontsize=9)
+        ax.legend(loc="lower right")
+        for name, what, marker, dash in (("train_coverage", "training (epsilon-greedy)", None, ":"),
+                                         ("eval_coverage", "greedy, validation seeds", style["marker"], "-")):
+            e, s = stats[method, name]
+            if e:
+                F.plot_band(cov_ax, e, s, {**style, "label": f"{style['label']}, {what}", "marker": marker,
+                                           "linestyle": dash})
+    cov_ax.set_xlabel("epoch (training episodes of one scenario)")
+    cov_ax.set_ylabel("coverage score (mean $F_m/T$)")
+    cov_ax.set_title(f"({'bc'[len(runs) - 1]}) coverage score of the same runs")
+    cov_ax.legend(loc="lower right", fontsize=7)
     fig.tight_layout()
 
-    e, s = stats["train_reward"]
-    means = [x["mean"] for x in s]
-    summary = {}
-    if len(means) >= 2:
-        gain = means[-1] - means[0]
-        knee = [m for ep, m in zip(e, means) if ep <= cfg.paper_knee_epoch]
-        summary = {
-            "first_epoch": e[0], "last_epoch": e[-1], "reward_first": means[0], "reward_last": means[-1],
-            "reward_at_knee": knee[-1] if knee else None,
-            "fraction_of_gain_by_knee": (knee[-1] - means[0]) / gain if knee and gain else None,
-            "monotone_violations": F.monotone_violations(means, True),
-            "max_reward": max(means), "epoch_of_max": e[means.index(max(means))],
-        }
+    summary = {method: reward_summary(stats[method, "train_reward"], cfg.paper_knee_epoch) for method in runs}
     paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start,
-                            columns=["series", "epoch", "frames", "mean", "ci_low", "ci_high", "n"],
-                            dqn_checkpoints=ckpts, runs=meta, summary=summary)
+                            columns=["method", "series", "epoch", "frames", "mean", "ci_low", "ci_high", "n"],
+                            dqn_checkpoints=runs["dqn"], navigator_checkpoints=runs.get("navigator"),
+                            runs=meta["dqn"], navigator_runs=meta.get("navigator"), summary=summary)
     print(f"summary {summary}")
     print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
+
+
+def reward_summary(curve: tuple[list[float], list[dict]], knee_epoch: float) -> dict:
+    """The numbers behind the paper's claim: how much of the reward's gain is in by the knee epoch."""
+    e, s = curve
+    means = [x["mean"] for x in s]
+    if len(means) < 2:
+        return {}
+    gain = means[-1] - means[0]
+    knee = [m for ep, m in zip(e, means) if ep <= knee_epoch]
+    return {
+        "first_epoch": e[0], "last_epoch": e[-1], "reward_first": means[0], "reward_last": means[-1],
+        "reward_at_knee": knee[-1] if knee else None,
+        "fraction_of_gain_by_knee": (knee[-1] - means[0]) / gain if knee and gain else None,
+        "monotone_violations": F.monotone_violations(means, True),
+        "max_reward": max(means), "epoch_of_max": e[means.index(max(means))],
+    }
 
 
 if __name__ == "__main__":

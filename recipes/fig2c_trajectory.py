@@ -1,4 +1,5 @@
-"""Paper Fig. 2(c): UAV navigation: trajectories on the floor plan and distance over time.
+"""Paper Fig. 2(c): UAV navigation: trajectories of the paper DQN and of the navigator on the floor
+plan, and distance from take-off and coverage over time next to the baselines.
 
     python recipes/fig2c_trajectory.py
     python recipes/fig2c_trajectory.py seeds=1 quick=true hydra.run.dir=/tmp/fig2c
@@ -46,49 +47,10 @@ def _plan_walls(env):
     return walls
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
-    overrides = F.env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
-    ckpts = F.dqn_checkpoints(cfg.checkpoints.dqn, overrides, reps, cfg.cache_dir)
-    config = F.base_env_config(cfg, ckpts[0])
-
-    from uav_torchrl.baselines import make_baseline
-    from uav_torchrl.envs import UAVNavigationEnv
-
-    methods = ["dqn", *cfg.compare]
-    runs: dict[str, list[dict]] = {m: [] for m in methods}
-    for rep in reps:
-        for m in methods:
-            for seed in rep["eval_seeds"]:
-                policy = (F.load_dqn(ckpts[rep["index"]], config) if m == "dqn"
-                          else make_baseline(m, UAVNavigationEnv(config, num_envs=1, seed=seed)))
-                runs[m].append(episode(policy, config, seed) | {"seed": seed, "rep": rep["index"]})
-    dt = config.decision_interval_s
-    steps = config.episode_steps
-    t = [i * dt for i in range(steps + 1)]
-
-    rows = []
-    first = runs["dqn"][0]
-    pos = first["positions_m"]
-    for k in range(pos.shape[1]):
-        for i in range(pos.shape[0]):
-            rows.append({"panel": "trajectory", "method": "dqn", "seed": first["seed"], "uav": k, "step": i,
-                         "time_s": t[i], "x_m": float(pos[i, k, 0]), "y_m": float(pos[i, k, 1]),
-                         "distance_from_start_m": float(first["from_start_m"][i, k]),
-                         "distance_from_origin_m": float(first["from_origin_m"][i, k])})
-    curves = {}
-    for m in methods:
-        for panel, key in (("distance", "from_start_m"), ("coverage", "coverage")):
-            per_rep = [r[key].mean(-1) if key == "from_start_m" else r[key] for r in runs[m]]  # [T + 1] each
-            stats = [F.band(float(c[i]) for c in per_rep) for i in range(steps + 1)]
-            curves[(m, panel)] = stats
-            rows += [{"panel": panel, "method": m, "time_s": t[i], **s} for i, s in enumerate(stats)]
-
-    plt = F.apply_style()
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.3), gridspec_kw={"width_ratios": [1.05, 1, 1]})
-    ax = axes[0]
-    for w in first["walls_m"]:
+def draw_trajectories(ax, plt, run: dict, config, t: list[float], title: str) -> None:
+    """One episode's UAV paths on its floor plan: take-off triangles, final positions, base stations."""
+    pos = run["positions_m"]
+    for w in run["walls_m"]:
         ax.plot([w[0], w[2]], [w[1], w[3]], color="k", lw=2.5, solid_capstyle="butt")
     a = config.area_m
     ax.plot([0, a, a, 0, 0], [0, 0, a, a, 0], color="k", lw=1)
@@ -107,8 +69,57 @@ def main(cfg: DictConfig) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"(a) DQN trajectories, K={K}, seed {first['seed']}\ncoverage score {first['coverage_score']:.3f}")
+    ax.set_title(f"{title}, K={K}, seed {run['seed']}\ncoverage score {run['coverage_score']:.3f}")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2, fontsize=7)
+
+
+@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
+    overrides = F.env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
+    ckpts = F.dqn_checkpoints(cfg.checkpoints.dqn, overrides, reps, cfg.cache_dir)
+    config = F.base_env_config(cfg, ckpts[0])
+    drawn = list(cfg.learned)  # one trajectory panel per learned policy
+    if not drawn or set(drawn) - {"dqn", "navigator"}:
+        raise ValueError(f"learned={drawn}: must name one or both of dqn, navigator")
+    nav, _ = F.navigator_checkpoints(cfg, env_cfg, reps) if "navigator" in drawn else (None, None)
+    learned = F.Learned(drawn, config, ckpts, nav, None, None, "not drawn")
+
+    methods = [*drawn, *cfg.compare]
+    runs: dict[str, list[dict]] = {m: [] for m in methods}
+    for rep in reps:
+        for m in methods:
+            for seed in rep["eval_seeds"]:
+                policy, econf = F.policy_for(m, config, {"index": rep["index"], "eval_seeds": [seed]}, learned)
+                runs[m].append(episode(policy, econf, seed) | {"seed": seed, "rep": rep["index"]})
+    dt = config.decision_interval_s
+    steps = config.episode_steps
+    t = [i * dt for i in range(steps + 1)]
+
+    rows = []
+    for m in drawn:  # the trajectories of replicate 0's first episode
+        first = runs[m][0]
+        pos = first["positions_m"]
+        for k in range(pos.shape[1]):
+            for i in range(pos.shape[0]):
+                rows.append({"panel": "trajectory", "method": m, "seed": first["seed"], "uav": k, "step": i,
+                             "time_s": t[i], "x_m": float(pos[i, k, 0]), "y_m": float(pos[i, k, 1]),
+                             "distance_from_start_m": float(first["from_start_m"][i, k]),
+                             "distance_from_origin_m": float(first["from_origin_m"][i, k])})
+    curves = {}
+    for m in methods:
+        for panel, key in (("distance", "from_start_m"), ("coverage", "coverage")):
+            per_rep = [r[key].mean(-1) if key == "from_start_m" else r[key] for r in runs[m]]  # [T + 1] each
+            stats = [F.band(float(c[i]) for c in per_rep) for i in range(steps + 1)]
+            curves[(m, panel)] = stats
+            rows += [{"panel": panel, "method": m, "time_s": t[i], **s} for i, s in enumerate(stats)]
+
+    plt = F.apply_style()
+    n = len(drawn)
+    fig, axes = plt.subplots(1, n + 2, figsize=(4.7 * (n + 2), 4.3), gridspec_kw={"width_ratios": [1.05] * n + [1, 1]})
+    for ax, m, letter in zip(axes, drawn, "ab"):
+        draw_trajectories(ax, plt, runs[m][0], config, t, f"({letter}) {F.series_style(m)['label']}")
+    axes = axes[n - 1:]  # axes[1], axes[2]: the distance and coverage panels
     for m in methods:
         style = F.series_style(m)
         style["marker"] = None
@@ -116,18 +127,18 @@ def main(cfg: DictConfig) -> None:
         F.plot_band(axes[2], t, curves[(m, "coverage")], style)
     axes[1].set_xlabel("time (s)")
     axes[1].set_ylabel("distance from take-off point (m), mean over UAVs")
-    axes[1].set_title(f"(b) distance from the take-off point\n{F.band_note(len(runs['dqn']))}")
+    axes[1].set_title(f"({'bcd'[n - 1]}) distance from the take-off point\n{F.band_note(len(runs[drawn[0]]))}")
     axes[1].legend(loc="upper left")
     axes[2].set_xlabel("time (s)")
     axes[2].set_ylabel("covered fraction of zones")
-    axes[2].set_title("(c) instantaneous coverage")
+    axes[2].set_title(f"({'cde'[n - 1]}) instantaneous coverage")
     axes[2].legend(loc="upper left")
     fig.tight_layout()
 
     summary = {m: {"final_distance_m": curves[(m, "distance")][-1]["mean"],
                    "coverage_score": sum(r["coverage_score"] for r in runs[m]) / len(runs[m])} for m in methods}
     paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start, columns=COLUMNS,
-                            env_config=config.to_dict(), dqn_checkpoints=ckpts, summary=summary)
+                            env_config=config.to_dict(), **learned.record(), summary=summary)
     print(f"summary {summary}")
     print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
 

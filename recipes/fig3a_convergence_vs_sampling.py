@@ -1,8 +1,8 @@
-"""Paper Fig. 3(a): convergence time vs sampling duration, DQN against the baselines (10 km/h).
+"""Paper Fig. 3(a): convergence time vs sampling duration, the paper DQN and the navigator against the baselines (10 km/h).
 
     python recipes/fig3a_convergence_vs_sampling.py
     python recipes/fig3a_convergence_vs_sampling.py seeds=1 quick=true hydra.run.dir=/tmp/fig3a
-    python recipes/fig3a_convergence_vs_sampling.py "checkpoints={dqn: [a.pt, b.pt, c.pt], drl_ec3: ec3.pt}"
+    python recipes/fig3a_convergence_vs_sampling.py "checkpoints={dqn: [a.pt, b.pt, c.pt], navigator: nav.pt, drl_ec3: ec3.pt}"
 
 Writes fig3a_convergence_vs_sampling.{png,csv,json}. CSV: one row per method and sampling
 duration (figures.SWEEP_COLUMNS: dt_s, convergence_mean / ci_low / ci_high in s, the same in
@@ -24,26 +24,17 @@ NAME = "fig3a_convergence_vs_sampling"
 @hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
 def main(cfg: DictConfig) -> None:
     start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
-    policies, overrides, dqn_ckpts, base, ec3_ckpts, ec3_status = F.learned_policies(cfg, env_cfg, reps)
-
-    from uav_torchrl.baselines import make_baseline
-    from uav_torchrl.envs import UAVNavigationEnv
+    learned = F.learned_policies(cfg, env_cfg, reps)
 
     def factory(name):
-        def make(config, rep):
-            if name == "dqn":
-                return F.load_dqn(dqn_ckpts[rep["index"]], config), config
-            if name == "drl_ec3":
-                return F.load_ddpg(ec3_ckpts[rep["index"]], config), F.ec3_config(config, ec3_ckpts[rep["index"]])
-            return make_baseline(name, UAVNavigationEnv(config, num_envs=1, seed=rep["eval_seeds"][0])), config
-        return make
+        return lambda config, rep: F.policy_for(name, config, rep, learned)
 
     dts = [float(d) for d in cfg.dts_s]
     rows, summary = [], {}
     plt = F.apply_style()
     fig, axes = plt.subplots(1, 2, figsize=(10.5, 4))
-    for name in policies:
-        results = F.sampling_sweep(factory(name), base, dts, cfg.horizon_s, reps, label=name,
+    for name in learned.policies:
+        results = F.sampling_sweep(factory(name), learned.base, dts, cfg.horizon_s, reps, label=name,
                                    speed_kmh=float(cfg.speed_kmh))
         r, stats = F.sweep_rows(name, dts, results)
         rows += r
@@ -52,13 +43,12 @@ def main(cfg: DictConfig) -> None:
     F.label_sweep_axes(axes, cfg.horizon_s, f"Fig. 3(a): convergence vs sampling duration, {cfg.speed_kmh:g} km/h",
                        len(reps))
     note = "Silhouette image method of the paper: not reproducible (this simulator has no cameras)."
-    if not ec3_ckpts:
-        note += f" DRL-EC3 {ec3_status}."
+    if not learned.drl_ec3:
+        note += f" DRL-EC3 {learned.drl_ec3_status}."
     fig.tight_layout()
     fig.text(0.01, -0.01, note, fontsize=7, va="top")
     paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start, columns=F.SWEEP_COLUMNS,
-                            env_config=base.to_dict(), dqn_checkpoints=dqn_ckpts, drl_ec3_checkpoints=ec3_ckpts,
-                            drl_ec3_status=ec3_status, summary=summary)
+                            env_config=learned.base.to_dict(), **learned.record(), summary=summary)
     print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
 
 

@@ -115,15 +115,47 @@ def test_fig2a_reuses_given_checkpoints(tmp_path, cache):
     assert {row["method"] for row in r["rows"]} == {"dqn", "random"}
 
 
+def test_fig2a_draws_the_given_navigator_in_its_own_observation(tmp_path):
+    """checkpoints={navigator: PATH}: the shipped navigator is evaluated on the figure's env with its
+    egocentric views; its coverage equals a hand-built evaluation (paper preset, observation=local)."""
+    from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
+    from uav_torchrl.evaluation import evaluate_policy
+    from uav_torchrl.training import load_policy
+
+    shipped = ROOT / "checkpoints" / "navigator_paper_hall.pt"
+    empty = tmp_path / "empty_cache"
+    r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", empty, f"checkpoints={{navigator: {shipped}}}",
+                   "policies=[navigator]", "ranges_zones=[3.0]", "upper_bound=false", "flight_bound=false")
+    assert r["navigator_checkpoints"] == [str(shipped)] and not empty.exists()
+    (row,) = r["rows"]
+    config = UAVEnvConfig.paper(episode_steps=30, observation="local", coverage_range_m=3.0 * ZONE_M)
+    policy = load_policy(str(shipped), UAVNavigationEnv(config, num_envs=1, seed=0))
+    expected = evaluate_policy(policy, config, seeds=[300000])["mean"]["coverage_score"]
+    assert row["method"] == "navigator" and num(row, "coverage_mean") == pytest.approx(expected, abs=1e-6)
+
+
+def test_selected_policy_is_the_kept_best_when_the_run_kept_one(tmp_path):
+    (tmp_path / "checkpoint.pt").write_bytes(b"")
+    assert F.selected_policy(str(tmp_path / "checkpoint.pt")) == str(tmp_path / "checkpoint.pt")  # no metrics.json
+    (tmp_path / "metrics.json").write_text(json.dumps({"selected": {"file": "best_policy.pt", "frames": 64}}))
+    assert F.selected_policy(str(tmp_path / "checkpoint.pt")) == str(tmp_path / "checkpoint.pt")  # file missing
+    (tmp_path / "best_policy.pt").write_bytes(b"")
+    assert F.selected_policy(str(tmp_path / "checkpoint.pt")) == str(tmp_path / "best_policy.pt")
+
+
 def test_fig2b_reward_vs_epoch(tmp_path, cache):
     r = run_recipe("fig2b_reward_vs_epoch", tmp_path, cache, "seeds=2")  # two DQNs: real bands
     rows = r["rows"]
-    assert {"train_reward", "train_coverage", "eval_coverage"} <= {row["series"] for row in rows}
-    run = r["runs"][0]
-    train = [row for row in rows if row["series"] == "train_reward"]
-    # an epoch is one training episode; rounds of num_envs parallel episodes finish together
-    assert len(train) == run["frames"] // (run["num_envs"] * run["episode_steps"])
-    assert [num(x, "epoch") for x in train] == [run["num_envs"] * (i + 1) for i in range(len(train))]
+    assert {row["method"] for row in rows} == {"dqn", "navigator"}
+    for method, runs in (("dqn", r["runs"]), ("navigator", r["navigator_runs"])):
+        assert {"train_reward", "train_coverage", "eval_coverage"} <= {row["series"] for row in rows
+                                                                       if row["method"] == method}
+        run = runs[0]
+        train = [row for row in rows if row["series"] == "train_reward" and row["method"] == method]
+        # an epoch is one training episode; rounds of num_envs parallel episodes finish together
+        assert len(train) == run["frames"] // (run["num_envs"] * run["episode_steps"])
+        assert [num(x, "epoch") for x in train] == [run["num_envs"] * (i + 1) for i in range(len(train))]
+    train = [row for row in rows if row["series"] == "train_reward" and row["method"] == "dqn"]
     for row in rows:
         assert num(row, "ci_low") <= num(row, "mean") <= num(row, "ci_high")
     assert len(r["runs"]) == 2 and any(num(row, "ci_low") < num(row, "ci_high") for row in train)
@@ -134,11 +166,12 @@ def test_fig2c_trajectory(tmp_path, cache):
     env, rows = r["env_config"], r["rows"]
     traj = [row for row in rows if row["panel"] == "trajectory"]
     K, T, dt = env["num_uavs"], env["episode_steps"], env["decision_interval_s"]
-    assert len(traj) == K * (T + 1)
+    learned = r["config"]["learned"]
+    assert {row["method"] for row in traj} == set(learned) and len(traj) == len(learned) * K * (T + 1)
     step_m = env["speed_kmh"] / 3.6 * dt
-    by_uav: dict[str, list[dict]] = {}
+    by_uav: dict[tuple[str, str], list[dict]] = {}
     for row in traj:
-        by_uav.setdefault(row["uav"], []).append(row)
+        by_uav.setdefault((row["method"], row["uav"]), []).append(row)
     for path in by_uav.values():
         path.sort(key=lambda x: int(x["step"]))
         assert num(path[0], "distance_from_start_m") == 0.0
@@ -148,7 +181,7 @@ def test_fig2c_trajectory(tmp_path, cache):
             assert 0.0 <= num(b, "x_m") <= env["area_m"] and 0.0 <= num(b, "y_m") <= env["area_m"]
     for panel in ("distance", "coverage"):
         series = [row for row in rows if row["panel"] == panel]
-        assert {row["method"] for row in series} == {"dqn", *r["config"]["compare"]}
+        assert {row["method"] for row in series} == {*r["config"]["learned"], *r["config"]["compare"]}
         assert len(series) == len({row["method"] for row in series}) * (T + 1)
     cov = [num(row, "mean") for row in rows if row["panel"] == "coverage"]
     assert all(0.0 <= c <= 1.0 for c in cov)

@@ -253,9 +253,20 @@ def test_keep_best_selects_the_best_periodic_evaluation(tmp_path):
     assert ckpt["frames"] == 384  # the resumable state is the last one
 
 
+def test_lr_end_decays_the_learning_rate_linearly_over_the_frames(tmp_path):
+    """optim.lr_end: the optimizer's learning rate after the last update of a run stopped at frame f
+    is lr + (lr_end - lr) * f / total_frames (hand-computed: 1e-3 -> 1e-4 over 384 frames)."""
+    cfg = cfg_for("optim.lr=0.001", "optim.lr_end=0.0001", "collector.total_frames=384")
+    train(cfg, str(tmp_path), progress=False, stop_after_batches=4)  # 4 batches of 64 frames: frame 256
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert ckpt["frames"] == 256
+    assert ckpt["optimizer"]["param_groups"][0]["lr"] == pytest.approx(0.001 - 0.0009 * 256 / 384, rel=1e-9)
+
+
 @pytest.mark.parametrize(
     "overrides, message",
     [
+        (["optim.lr_end=-1"], r"optim.lr_end=-1: must be null \(constant learning rate\) or a number >= 0"),
         (["collector.total_frames=-5"], "collector.total_frames=-5: must be a positive integer"),
         (["collector.frames_per_batch=60"], "must be a multiple of collector.num_envs=8"),
         (["env.observation=camera"], "UAVEnvConfig.observation='camera'"),

@@ -32,6 +32,7 @@ import os
 import platform
 import time
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -304,6 +305,18 @@ def ec3_config(config: UAVEnvConfig, checkpoint: str) -> UAVEnvConfig:
                           wall_rule=trained.get("wall_rule", "cancel"))
 
 
+NAVIGATOR_INPUTS = ("observation", "view_size", "view_cell_m", "coarse_view_size", "coarse_cell_m")
+
+
+def navigator_config(config: UAVEnvConfig, checkpoint: str) -> UAVEnvConfig:
+    """``config`` with the navigator checkpoint's observation and view geometry (its inputs); the
+    hall, radio, timing, take-off and reward stay the figure's."""
+    from uav_torchrl.training import load_checkpoint
+
+    trained = load_checkpoint(checkpoint)["env_config"]
+    return config.replace(**{k: trained[k] for k in NAVIGATOR_INPUTS if k in trained})
+
+
 def load_ddpg(checkpoint: str, config: UAVEnvConfig):
     from uav_torchrl.ddpg import load_drl_ec3_policy
 
@@ -353,14 +366,16 @@ def monotone_violations(y: Sequence[float], increasing: bool = True, tol: float 
 # ------------------------------------------------------------------ plotting
 
 # Okabe-Ito colours, plus a marker and a line style each, so the lines stay apart in greyscale.
-PALETTE = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#7F7F7F", "#882255"]
-MARKERS = ["o", "s", "^", "D", "v", "P", "X", "*", "h"]
-LINESTYLES = ["-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1)), (0, (1, 1)), "-", "-"]
+PALETTE = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#7F7F7F", "#882255",
+           "#332288"]
+MARKERS = ["o", "s", "^", "D", "v", "P", "X", "*", "h", "<"]
+LINESTYLES = ["-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1)), (0, (1, 1)), "-", "-", "-"]
 SERIES = {
-    "dqn": ("DQN (ours)", 0), "drl_ec3": ("DRL-EC3 / DRL-JSAC (DDPG)", 1), "frontier": ("frontier (TF-UAV stand-in)", 2),
+    "dqn": ("DQN (paper network)", 0), "drl_ec3": ("DRL-EC3 / DRL-JSAC (DDPG)", 1), "frontier": ("frontier (TF-UAV stand-in)", 2),
     "evolutionary": ("evolutionary (breeder GA)", 3), "lloyd": ("Lloyd / Voronoi", 4), "greedy": ("greedy SINR ascent", 5),
     "random": ("random", 7), "upper_bound": ("static greedy placement (ignores flight)", 6),
     "flight_bound": ("flight-aware upper bound (LP)", 6), "milp": ("MILP planner", 8),
+    "navigator": ("navigator (ours)", 9),
 }
 
 
@@ -569,16 +584,81 @@ def setup(cfg: DictConfig) -> tuple[float, str, DictConfig, list[dict], dict[str
     return start, run_dir, cfg, replicates(cfg), OmegaConf.to_container(cfg.env, resolve=True)
 
 
-def learned_policies(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dict], log=print):
-    """(policies, DQN training overrides, DQN checkpoints or None, base env config, DRL-EC3
-    checkpoints or None, DRL-EC3 status line) of a figure that compares the baselines with the learned policies;
-    "drl_ec3" is added to the policies when its checkpoints exist (given or trained)."""
+@dataclass
+class Learned:
+    """The learned policies of a figure: checkpoints per replicate (None when not drawn)."""
+
+    policies: list[str]              # every method to draw: cfg.policies, plus drl_ec3 when it exists
+    base: UAVEnvConfig               # the env the figure evaluates in (the paper DQN's)
+    dqn: list[str] | None
+    navigator: list[str] | None      # the selected policies (best_policy.pt when the run kept one)
+    navigator_runs: list[str] | None  # their training checkpoints (history: fig2b)
+    drl_ec3: list[str] | None
+    drl_ec3_status: str
+
+    def record(self) -> dict[str, Any]:
+        """The checkpoints, for the figure's JSON."""
+        return {"dqn_checkpoints": self.dqn, "navigator_checkpoints": self.navigator,
+                "drl_ec3_checkpoints": self.drl_ec3, "drl_ec3_status": self.drl_ec3_status}
+
+
+def selected_policy(checkpoint: str) -> str:
+    """The policy a training run delivers: its best_policy.pt when eval.keep_best selected one
+    (metrics.json "selected"), else the checkpoint itself."""
+    run = os.path.dirname(os.path.abspath(checkpoint))
+    metrics = os.path.join(run, "metrics.json")
+    if os.path.basename(checkpoint) == "checkpoint.pt" and os.path.isfile(metrics):
+        chosen = (json.loads(Path(metrics).read_text()).get("selected") or {}).get("file")
+        if chosen and os.path.isfile(os.path.join(run, chosen)):
+            return os.path.join(run, chosen)
+    return checkpoint
+
+
+def navigator_checkpoints(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dict], log=print
+                          ) -> tuple[list[str], list[str]]:
+    """(policies, training checkpoints) of the navigator per replicate: ``checkpoints.navigator``
+    (a path or list, cycled) as given, else ``recipes/dqn_train.py model=navigator`` + the figure's
+    env + ``navigator.overrides``, trained once per seed into the cache (its selected policy)."""
+    given = _as_list((cfg.get("checkpoints") or {}).get("navigator"))
+    if given:
+        paths = dqn_checkpoints(given, [], reps, cfg.cache_dir)
+        return paths, paths
+    nav = cfg.get("navigator") or {}
+    overrides = ["model=navigator", *env_overrides(env_cfg), *_as_list(nav.get("overrides"))]
+    runs = [train_dqn(overrides, r["train_seed"], cfg.cache_dir, log) for r in reps]
+    return [selected_policy(p) for p in runs], runs
+
+
+def learned_policies(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dict], log=print) -> Learned:
+    """The learned policies of a figure that compares them with the baselines: the paper DQN and
+    the navigator when ``cfg.policies`` names them, DRL-EC3 (added to the policies) when its
+    checkpoints exist (given or trained)."""
     policies = list(cfg.policies)
     overrides = env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
     dqn = dqn_checkpoints(cfg.checkpoints.dqn, overrides, reps, cfg.cache_dir) if "dqn" in policies else None
+    nav, nav_runs = navigator_checkpoints(cfg, env_cfg, reps, log) if "navigator" in policies else (None, None)
     base = base_env_config(cfg, dqn[0] if dqn else None)
     ec3, status = ddpg_checkpoints(cfg, ec3_fields(base, env_cfg), reps, cfg.cache_dir)
     if ec3:
         policies.append("drl_ec3")
     log(f"DRL-EC3: {status}")
-    return policies, overrides, dqn, base, ec3, status
+    return Learned(policies, base, dqn, nav, nav_runs, ec3, status)
+
+
+def policy_for(name: str, config: UAVEnvConfig, rep: Mapping[str, Any], learned: Learned,
+               options: Mapping[str, Any] | None = None):
+    """(policy, the env config to evaluate it in) of method ``name`` for replicate ``rep`` at ``config``:
+    a learned policy of ``learned`` (in its own observation / action mode) or a baseline built with
+    ``options``."""
+    i = rep["index"]
+    if name == "dqn":
+        return load_dqn(learned.dqn[i], config), config
+    if name == "navigator":
+        econf = navigator_config(config, learned.navigator[i])
+        return load_dqn(learned.navigator[i], econf), econf
+    if name == "drl_ec3":
+        return load_ddpg(learned.drl_ec3[i], config), ec3_config(config, learned.drl_ec3[i])
+    from uav_torchrl.baselines import make_baseline
+
+    env = UAVNavigationEnv(config, num_envs=1, seed=rep["eval_seeds"][0])
+    return make_baseline(name, env, **dict(options or {})), config

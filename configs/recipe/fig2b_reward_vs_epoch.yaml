@@ -17,9 +17,12 @@ num_threads: 1
 cache_dir: outputs/figures/cache
 
 env: {}
-checkpoints: {dqn: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
+checkpoints: {dqn: null, navigator: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
 dqn:
   overrides: []
+navigator:                # the learned navigator (recipes/dqn_train.py model=navigator), one run per seed
+  overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
+learned: [dqn, navigator]  # whose training histories are drawn (dqn always)
 paper_knee_epoch: 300    # the paper: "the curve grows slowly as the epoch is more than 300"
 
 quick_profile:
@@ -29,6 +32,10 @@ quick_profile:
     overrides: [collector.num_envs=8, collector.frames_per_batch=80, collector.total_frames=960,
                 collector.learning_starts=160, optim.num_updates=2, eval.every_frames=480,
                 eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=2000]
+  navigator:
+    overrides: [collector.num_envs=4, collector.frames_per_batch=64, collector.total_frames=256,
+                collector.learning_starts=64, optim.num_updates=2, eval.every_frames=128, eval.num_seeds=1,
+                eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=1000, buffer.n_steps=3]
 
 hydra:
   run:

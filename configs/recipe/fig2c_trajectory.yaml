@@ -1,8 +1,9 @@
 # python recipes/fig2c_trajectory.py [seeds=3] [quick=true] [checkpoints={dqn: PATH}]
-# Paper Fig. 2(c), "UAV navigation performance": (a) the DQN's UAV trajectories on the floor plan
-# (replicate 0, its first held-out episode), (b) distance of each UAV from its take-off point
-# (the BS it starts above) over time, mean over UAVs, (c) the covered fraction of zones over time;
-# (b) and (c) for the DQN and the `compare` baselines, mean over replicates with 95 % bands.
+# Paper Fig. 2(c), "UAV navigation performance": (a, b) the paper DQN's and the navigator's UAV
+# trajectories on the floor plan (replicate 0, its first held-out episode), (c) distance of each
+# UAV from its take-off point (the BS it starts above) over time, mean over UAVs, (d) the covered
+# fraction of zones over time; (c) and (d) for the learned policies and the `compare` baselines,
+# mean over replicates with 95 % bands.
 defaults:
   - _env_fields_unset@env   # every UAVEnvConfig field, unset: env.<field>=... works without +
   - _self_
@@ -17,10 +18,13 @@ num_threads: 1
 cache_dir: outputs/figures/cache
 
 env: {}
-checkpoints: {dqn: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
+checkpoints: {dqn: null, navigator: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
 dqn:
   overrides: []
-compare: [lloyd, frontier]   # baselines drawn next to the DQN in panels (b) and (c)
+navigator:                # the learned navigator (recipes/dqn_train.py model=navigator), one run per seed
+  overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
+learned: [dqn, navigator]    # learned policies: one trajectory panel each, and their curves
+compare: [lloyd, frontier]   # baselines drawn next to them in the distance and coverage panels
 
 quick_profile:
   seeds: 1
@@ -30,6 +34,10 @@ quick_profile:
     overrides: [collector.num_envs=8, collector.frames_per_batch=80, collector.total_frames=960,
                 collector.learning_starts=160, optim.num_updates=2, eval.every_frames=480,
                 eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=2000]
+  navigator:
+    overrides: [collector.num_envs=4, collector.frames_per_batch=64, collector.total_frames=256,
+                collector.learning_starts=64, optim.num_updates=2, eval.every_frames=128, eval.num_seeds=1,
+                eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=1000, buffer.n_steps=3]
 
 hydra:
   run:

@@ -19,19 +19,25 @@ num_threads: 1
 cache_dir: outputs/figures/cache
 
 env: {}
-checkpoints: {dqn: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
+checkpoints: {dqn: null, navigator: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
 dqn:
   overrides: []
+navigator:                # the learned navigator (recipes/dqn_train.py model=navigator), one run per seed
+  overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
 drl_ec3:
   train: true
-  # the DQN's budget (250,000 frames, ~12 min on one core), as a frame budget so that the run is
-  # reproducible from its seed (a wall-clock cap is not)
-  overrides: [collector.total_frames=250000, eval.every_frames=1000000000, eval.final_episodes=2]
+  # the DQN's budget (250,000 frames), as a frame budget so that the run is reproducible from its
+  # seed (a wall-clock cap is not), with eval.keep_best (validation every 25,000 frames) as in the
+  # JSAC scenario; the hall's slot reward is ~250x smaller than the JSAC scenario's (0.021 against
+  # 5.26 under the random policy), so the wall penalty and the reward scale are scaled to keep the
+  # JSAC scenario's ratios (docs/drl_ec3.md "DRL-EC3 in the paper hall")
+  overrides: [collector.total_frames=250000, eval.every_frames=25000, eval.final_episodes=2,
+              env.ec3_border_penalty=0.04, loss.reward_scale=25.0]
 
 speed_kmh: 10.0
 horizon_s: 200.0
 dts_s: [0.2, 0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0]
-policies: [dqn, frontier, evolutionary, lloyd]
+policies: [navigator, dqn, frontier, evolutionary, lloyd]
 
 quick_profile:
   seeds: 1
@@ -43,6 +49,10 @@ quick_profile:
     overrides: [collector.num_envs=8, collector.frames_per_batch=80, collector.total_frames=960,
                 collector.learning_starts=160, optim.num_updates=2, eval.every_frames=480,
                 eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=2000]
+  navigator:
+    overrides: [collector.num_envs=4, collector.frames_per_batch=64, collector.total_frames=256,
+                collector.learning_starts=64, optim.num_updates=2, eval.every_frames=128, eval.num_seeds=1,
+                eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=1000, buffer.n_steps=3]
   drl_ec3:
     train: false
 

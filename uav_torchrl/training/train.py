@@ -73,6 +73,9 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"unknown logger {cfg.logger.backend!r}; available: ['wandb', 'csv', 'none']")
     if cfg.optim.name not in ("adam", "sgd"):
         raise ValueError(f"unknown optimizer {cfg.optim.name!r}; available: ['adam', 'sgd']")
+    lr_end = cfg.optim.get("lr_end")
+    if lr_end is not None and not (isinstance(lr_end, (int, float)) and 0 <= lr_end):
+        raise ValueError(f"optim.lr_end={lr_end!r}: must be null (constant learning rate) or a number >= 0")
     if cfg.device not in ("cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device={cfg.device!r}: allowed values are cpu, cuda, cuda:N")
     if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
@@ -323,7 +326,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     buffer_keys = B.buffer_keys(actor, rebuilt, state)  # views left out, their compact state kept
     loss = B.make_loss(loss_name, actor, env, cfg.loss).to(device)
     target_updater = SoftUpdate(loss, tau=cfg.loss.tau)
-    optim_kwargs = {k: v for k, v in cfg.optim.items() if k not in ("name", "lr", "max_grad_norm", "num_updates")}
+    optim_kwargs = {k: v for k, v in cfg.optim.items() if k not in ("name", "lr", "lr_end", "max_grad_norm", "num_updates")}
     optimizer = B.make_optimizer(cfg.optim.name, loss.parameters(), cfg.optim.lr, **optim_kwargs)
     eval_seeds = [cfg.eval.seed_offset + i for i in range(cfg.eval.num_seeds)]
     # evaluation env: the training env with eval.env's overrides (e.g. the paper preset's take-off
@@ -423,6 +426,8 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
             # ---- learning
             losses = []
             if frames >= learning_starts and num_updates > 0:
+                for group in optimizer.param_groups:  # optim.lr_end: linear decay over the run's frames
+                    group["lr"] = learning_rate(frames, total_frames, cfg.optim.lr, cfg.optim.get("lr_end"))
                 for _ in range(num_updates):
                     with timeit("sample"):
                         sample = rb.sample().to(device)
@@ -451,6 +456,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                     "train/mean_sinr_db": nxt["agents", "sinr_db"].mean().item(),
                     "train/crash_rate": nxt["agents", "crashed"].float().mean().item(),
                     "train/epsilon": egreedy.eps.item(),
+                    "train/lr": optimizer.param_groups[0]["lr"],
                     "train/beta": rb.sampler.beta,
                     "train/updates": updates,
                 }
@@ -515,6 +521,15 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         logged=("coverage_score", "fairness", "mean_sinr_db", "episode_reward", "crash_rate"),
         signals=stop,
     )
+
+
+def learning_rate(frames: int, total_frames: int, lr: float, lr_end: float | None) -> float:
+    """The learning rate after ``frames`` frames: ``lr`` throughout when ``lr_end`` is None, else
+    linear from ``lr`` at frame 0 to ``lr_end`` at ``total_frames`` (a function of the frame count,
+    so a resumed run continues the same schedule)."""
+    if lr_end is None:
+        return float(lr)
+    return float(lr) + (float(lr_end) - float(lr)) * min(1.0, frames / max(total_frames, 1))
 
 
 def buffer_bytes_per_frame(rb) -> float:
