@@ -311,3 +311,17 @@ def test_ddpg_update_by_hand():
             torch.testing.assert_close(t_after.detach(), expected, rtol=1e-6, atol=1e-7)
             moved += not torch.equal(t_after, before[name][key])
         assert moved > 0, name
+
+
+def test_reward_scale_contacts_explain_the_penalty_exactly():
+    """uav_torchrl.ddpg.reward_scale: with the same seed (same random moves, same fading) the mean
+    slot reward with penalty p is the penalty-free one minus p x the contacts per slot, which is
+    what lets docs/drl_ec3.md compare the penalty with the coverage term."""
+    from uav_torchrl.ddpg.reward_scale import random_episode, scenarios
+
+    hall = scenarios()["paper hall"].replace(episode_steps=20)
+    free = random_episode(hall.replace(ec3_border_penalty=0.0), num_envs=2, seed=3)
+    paid = random_episode(hall.replace(ec3_border_penalty=0.5), num_envs=2, seed=3)
+    assert free["contacts"] == paid["contacts"] > 0  # the walls are hit (clip: the move is cut short)
+    assert paid["reward"] == pytest.approx(free["reward"] - 0.5 * free["contacts"], rel=1e-5)
+    assert 0 < free["reward"] < 1  # the hall's coverage term is small (docs/drl_ec3.md: ~0.02 per slot)
