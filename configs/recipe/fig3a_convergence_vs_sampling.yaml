@@ -28,9 +28,9 @@ drl_ec3:
   train: true
   # the DQN's budget (250,000 frames), as a frame budget so that the run is reproducible from its
   # seed (a wall-clock cap is not), with eval.keep_best (validation every 25,000 frames) as in the
-  # JSAC scenario; the hall's slot reward is ~250x smaller than the JSAC scenario's (0.021 against
-  # 5.43 under the random policy: python -m uav_torchrl.ddpg.reward_scale), so the wall penalty and the reward scale are scaled to keep the
-  # JSAC scenario's ratios (docs/drl_ec3.md "DRL-EC3 in the paper hall")
+  # JSAC scenario. The hall's slot reward is ~250x smaller than the JSAC scenario's (0.021 against
+  # 5.43 under the random policy: python -m uav_torchrl.ddpg.reward_scale), so the wall penalty and
+  # the reward scale keep the JSAC scenario's ratios (docs/drl_ec3.md "DRL-EC3 in the paper hall")
   overrides: [collector.total_frames=250000, eval.every_frames=25000, eval.final_episodes=2,
               env.ec3_border_penalty=0.04, loss.reward_scale=25.0]
 
