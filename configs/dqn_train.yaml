@@ -48,6 +48,7 @@ eval:
   final_seed_offset: 200000
   env: {}                # UAVEnvConfig overrides of the evaluation env (default: the training env)
   keep_best: false       # true: the final evaluation (and best_policy.pt) use the weights of the best periodic evaluation
+  weights: online        # target: evaluate (and keep) the soft-updated target network's weights (a Polyak average)
 
 checkpoint:
   every_frames: 50000

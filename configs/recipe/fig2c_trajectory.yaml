@@ -24,7 +24,7 @@ dqn:
 navigator:                # the learned navigator (recipes/dqn_train.py model=navigator), one run per seed
   overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
 learned: [dqn, navigator]    # learned policies: one trajectory panel each, and their curves
-compare: [lloyd, frontier]   # baselines drawn next to them in the distance and coverage panels
+compare: [evolutionary, lloyd, frontier]   # baselines drawn next to them in the distance and coverage panels
 
 quick_profile:
   seeds: 1

@@ -14,7 +14,7 @@ import logging
 import os
 import signal
 import time
-from contextlib import ExitStack
+from contextlib import ExitStack, nullcontext
 from typing import Any
 
 import torch
@@ -73,6 +73,8 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"unknown logger {cfg.logger.backend!r}; available: ['wandb', 'csv', 'none']")
     if cfg.optim.name not in ("adam", "sgd"):
         raise ValueError(f"unknown optimizer {cfg.optim.name!r}; available: ['adam', 'sgd']")
+    if cfg.eval.get("weights", "online") not in ("online", "target"):
+        raise ValueError(f"eval.weights={cfg.eval.get('weights')!r}: allowed values are online, target")
     lr_end = cfg.optim.get("lr_end")
     if lr_end is not None and not (isinstance(lr_end, (int, float)) and 0 <= lr_end):
         raise ValueError(f"optim.lr_end={lr_end!r}: must be null (constant learning rate) or a number >= 0")
@@ -355,6 +357,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         frames, updates, batches = resume["frames"], resume["updates"], resume["batches"]
         elapsed_before, history = resume["elapsed_s"], resume["history"]
     keep_best = bool(cfg.eval.get("keep_best", False))
+    eval_weights = cfg.eval.get("weights", "online")
     best = resume.get("best") if resume else None
 
     logger = B.make_logger(
@@ -472,10 +475,12 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                 elapsed = time.perf_counter() - start
                 metrics["train/frames_per_s"] = (frames - (resume["frames"] if resume else 0)) / max(elapsed, 1e-9)
                 if frames >= next_eval or frames >= total_frames:
-                    periodic_evaluation(actor, eval_config, eval_seeds, device, frames, metrics, history)
+                    with evaluated_weights(loss, actor, eval_weights):  # eval.weights=target: the target network's
+                        periodic_evaluation(actor, eval_config, eval_seeds, device, frames, metrics, history)
+                        if keep_best or eval_weights == "target":  # the best one, or the latest one
+                            best = track_best(best if keep_best else None, frames, metrics["eval/coverage_score"],
+                                              qnet.state_dict())
                     next_eval += cfg.eval.every_frames
-                    if keep_best:
-                        best = track_best(best, frames, metrics["eval/coverage_score"], qnet.state_dict())
                 if logger is not None:
                     for k, v in {**metrics, **timeit.todict(prefix="time")}.items():
                         logger.log_scalar(k, v, step=frames)
@@ -512,8 +517,8 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     # ---- final greedy evaluation on held-out seeds (the paper's test examples), of the kept policy
     run_info = {"frames": frames, "updates": updates, "train_time_s": train_time_s, "loss": loss_name,
                 "buffer_bytes_per_frame": buffer_bytes_per_frame(rb)}
-    if keep_best and best is not None:
-        run_info["selected"] = select_best(best, qnet, record, "model", run_dir)
+    if best is not None:  # eval.keep_best or eval.weights=target: the evaluated weights are the run's policy
+        run_info["selected"] = {**select_best(best, qnet, record, "model", run_dir), "weights": eval_weights}
     return finish_run(
         actor, eval_config, cfg, device, run_dir, logger, history,
         run_info=run_info,
@@ -551,6 +556,15 @@ def periodic_evaluation(actor, env_config, eval_seeds, device, frames, metrics, 
 
 
 BEST_FILE = "best_policy.pt"
+
+
+def evaluated_weights(loss, actor, weights: str):
+    """The weights a greedy evaluation uses: the online network's ("online": as they are) or, for
+    "target", the soft-updated target network's (a Polyak average of the online weights over the
+    last ~1 / tau updates), swapped into ``actor`` for the duration of the ``with`` block."""
+    if weights == "online":
+        return nullcontext()
+    return loss.target_value_network_params.to_module(actor)
 
 
 def track_best(best: dict | None, frames: int, score: float, weights: dict) -> dict:
