@@ -1,10 +1,14 @@
 # python recipes/render_episode.py checkpoint=PATH out=episode.gif [still=trajectory.png] [seed=100000] [env.num_uavs=16]
 # One greedy episode of a trained checkpoint, drawn as an animated GIF (matplotlib animation).
+defaults:
+  - _env_fields_unset@env   # every UAVEnvConfig field, unset: env.<field>=... works without +
+  - _self_
+
 checkpoint: ???       # a checkpoint.pt written by recipes/dqn_train.py (or its run folder)
 out: episode.gif
 still: null           # a PNG path: also the last slot with every UAV's whole trajectory
 seed: 100000          # the scenario's seed (100000.. are the held-out evaluation seeds)
-env:                  # UAVEnvConfig overrides on top of the checkpoint's env config
+env:                  # UAVEnvConfig overrides on top of the checkpoint's env config (e.g. env.floorplan=maze)
   start: above_bs     # the paper preset's take-off
 every: 2              # draw every n-th slot
 fps: 15

@@ -20,13 +20,16 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
 from uav_torchrl.evaluation import run_episode  # noqa: E402
-from uav_torchrl.training import load_checkpoint, load_policy  # noqa: E402
+from uav_torchrl.training import load_checkpoint, load_policy, register_configs  # noqa: E402
+
+register_configs()  # the _env_fields_unset config: env.<field>=... without +
 
 
 def render(cfg: DictConfig) -> str:
     torch.set_num_threads(1)
     ckpt = load_checkpoint(cfg.checkpoint)
-    config = UAVEnvConfig(**ckpt["env_config"]).replace(**OmegaConf.to_container(cfg.env or {}, resolve=True))
+    overrides = {k: v for k, v in OmegaConf.to_container(cfg.env or {}, resolve=True).items() if v is not None}
+    config = UAVEnvConfig(**ckpt["env_config"]).replace(**overrides)
     env = UAVNavigationEnv(config, num_envs=1, seed=int(cfg.seed))
     policy = load_policy(cfg.checkpoint, env)
     episode = run_episode(policy, env)
