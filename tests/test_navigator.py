@@ -6,6 +6,11 @@ the keys of the contract (("agents", "view" | "view_coarse" | "observation" | "a
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -412,3 +417,21 @@ def test_shipped_checkpoint_flies_any_hall_without_a_crash():
     assert float(episode["crash_rate"].max()) == 0.0
     moved_m = (episode["positions_m"][-1] - episode["positions_m"][0]).norm(dim=-1)
     assert float(moved_m.max()) > 2 * config.zone_m
+
+
+def test_render_episode_takes_env_fields_without_plus(tmp_path):
+    """recipes/render_episode.py with env.<field>=... (no +): the shipped navigator on `maze` with
+    K = 4 for 10 slots, every 3rd slot drawn: slots 0, 3, 6, 9 are the GIF's 4 frames."""
+    from PIL import Image
+
+    root = Path(__file__).resolve().parents[1]
+    gif, png = tmp_path / "episode.gif", tmp_path / "still.png"
+    cmd = [sys.executable, str(root / "recipes" / "render_episode.py"),
+           f"checkpoint={root / 'checkpoints' / 'navigator_paper_hall.pt'}", f"out={gif}", f"still={png}",
+           "env.floorplan=maze", "env.num_uavs=4", "env.episode_steps=10", "every=3", f"hydra.run.dir={tmp_path}"]
+    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "PYTHONPATH": str(root)})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    with Image.open(gif) as image:
+        assert image.n_frames == 4
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
