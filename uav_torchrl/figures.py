@@ -9,12 +9,17 @@ What every figure recipe does the same way lives here:
 - ``replicates(cfg)``: one replicate per seed. Replicate i trains (or reuses) DQN number i and
   evaluates every policy on the held-out episode seeds of replicate i, so the 95 % band of a
   figure is over independent replicates of the whole pipeline (training and evaluation).
-- ``dqn_checkpoints`` / ``ddpg_checkpoints``: checkpoints given on the command line are used as
-  they are (cycled if fewer than the seeds); otherwise the DQN (recipes/dqn_train.py's
-  ``train``) or DRL-EC3 (``uav_torchrl.ddpg.train.train``) is trained into a cache folder keyed by
+- ``dqn_checkpoints`` / ``navigator_checkpoints`` / ``ddpg_checkpoints``: checkpoints given on the
+  command line are used as they are (cycled if fewer than the seeds); otherwise the paper DQN or
+  the navigator (recipes/dqn_train.py's ``train``, ``model=navigator``; the navigator's drawn
+  policy is the one its run selected, ``selected_policy``) or DRL-EC3
+  (``uav_torchrl.ddpg.train.train``) is trained into a cache folder keyed by
   a hash of its resolved training config; a cached run is reused when its saved config agrees on
   every setting both configs have (so a field the training code adds later with a default does
   not invalidate it), and figures that need the same DQN train it once.
+- ``learned_policies`` / ``policy_for``: the learned policies of a figure (``Learned``) and any
+  method's policy with the env config it is evaluated in (the navigator in its egocentric
+  observation, DRL-EC3 in its continuous mode).
 - ``apply_style`` / ``SERIES`` / ``plot_band``: mean lines with 95 % t bands, one colour, marker
   and line style per method (Okabe-Ito palette, distinguishable in greyscale print).
 - ``write_outputs``: ``<name>.png``, ``<name>.csv`` (the plotted numbers) and ``<name>.json``
@@ -605,7 +610,7 @@ class Learned:
 def selected_policy(checkpoint: str) -> str:
     """The policy a training run delivers: its best_policy.pt when eval.keep_best selected one
     (metrics.json "selected"), else the checkpoint itself."""
-    run = os.path.dirname(os.path.abspath(checkpoint))
+    run = os.path.dirname(checkpoint)
     metrics = os.path.join(run, "metrics.json")
     if os.path.basename(checkpoint) == "checkpoint.pt" and os.path.isfile(metrics):
         chosen = (json.loads(Path(metrics).read_text()).get("selected") or {}).get("file")

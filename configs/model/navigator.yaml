@@ -37,6 +37,7 @@ collector:                   # measured budget: docs/training.md "Navigator" (re
 
 optim:
   num_updates: 16            # per 512-frame batch: each frame is sampled about once
+  lr_end: 1.0e-4             # linear decay 1e-3 -> 1e-4 over the run (3 seeds: 0.336 +- 0.020 against 0.325 +- 0.074 at a constant 1e-3)
 
 exploration:
   annealing_fraction: 0.3
