@@ -29,6 +29,7 @@ env:
 
 shaping:                 # potential-based shaping (envs/shaping.py), discounted with loss.gamma
   weight: 0.0            # > 0: Phi = -weight * (geodesic zone moves to the nearest uncovered zone) / grid_size
+  move_cost: 0.0         # > 0: this much off a UAV's reward in each slot it moves (not policy-preserving: a tie-breaker against wandering)
 
 curriculum:
   random_start_fraction: 0.0   # share of training resets that take off at uniform positions (evaluation: eval.env)

@@ -344,6 +344,21 @@ def test_potential_shaping_telescopes():
     assert (roll["next", "agents", "potential"] <= 0).all() and (roll["next", "agents", "potential"] < 0).any()
 
 
+def test_move_cost_charges_exactly_the_moves():
+    """shaping.move_cost=c: over a random rollout, the team's training reward is the env's own
+    reward minus c times the number of (UAV, slot) pairs whose action was not hover (0)."""
+    from uav_torchrl.envs import UAVEnvConfig
+    from uav_torchrl.training.builders import make_env
+
+    config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal", episode_steps=20)
+    env = make_env(config, 2, seed=0, move_cost=0.25)
+    roll = env.rollout(20, break_when_any_done=False)
+    moves = (roll["agents", "action"] != 0).sum((1, 2)).float()  # [2]: moves per scenario over the episode
+    assert 0 < moves.min() and moves.max() < 20 * 3  # random actions: some hovers, some moves
+    charged = roll["next", "episode_reward"][:, -1, 0] - roll["next", "reward"].sum((1, 2))
+    assert torch.allclose(charged, 0.25 * moves, atol=1e-4)
+
+
 def test_plan_curriculum_and_shaping_on_a_pool():
     """fixed_plan_share = 0.5 of a 4-plan generated pool: 2 plans are the paper hall (same walls);
     the shaping potential is 0 at reset and finite on every pool plan."""

@@ -6,6 +6,10 @@ the nearest zone not yet covered in this episode (F_m = 0; d = 0 once every zone
 G the grid size. A potential-based term changes every policy's return by -Phi(s_0) only, so the
 optimal policy stays optimal. The team reward gains the sum over UAVs.
 
+MoveCost: each UAV's reward loses ``cost`` in every slot where it chose a move (not hover), the
+team reward the sum; unlike the potential this changes the optimal policy (it prefers hovering
+whenever a move gains less than ``cost``): a tie-breaker against wandering.
+
 StartCurriculum: at each reset, a fraction ``random_fraction`` of the scenarios take off at
 uniform wall-free positions, the rest at the configured start (the paper's: above the BSs).
 Evaluation never uses these transforms (recipes evaluate on the bare env).
@@ -21,7 +25,7 @@ from torchrl.envs import Transform
 from uav_torchrl.world import zone_of
 from uav_torchrl.world.geodesic import UNREACHABLE, zone_distances
 
-__all__ = ["PotentialShaping", "StartCurriculum", "frontier_distance", "mix_plan_pool"]
+__all__ = ["MoveCost", "PotentialShaping", "StartCurriculum", "frontier_distance", "mix_plan_pool"]
 
 POTENTIAL_KEY = ("agents", "potential")
 
@@ -97,6 +101,23 @@ class PotentialShaping(Transform):
         agents = observation_spec["agents"]
         agents[POTENTIAL_KEY[1]] = Unbounded(shape=(*agents.shape, 1), device=observation_spec.device)
         return observation_spec
+
+
+class MoveCost(Transform):
+    """Subtracts ``cost`` from ("agents", "reward") [B, K, 1] where ("agents", "action") [B, K] is not
+    0 (hover), and the sum over UAVs from the team "reward" [B, 1] (module docstring)."""
+
+    def __init__(self, cost: float):
+        super().__init__()
+        if not cost >= 0.0:
+            raise ValueError(f"shaping.move_cost={cost!r}: must be >= 0")
+        self.cost = float(cost)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        moved = (tensordict.get(("agents", "action")) != 0).to(next_tensordict.get("reward").dtype)[..., None]
+        next_tensordict.set(("agents", "reward"), next_tensordict.get(("agents", "reward")) - self.cost * moved)
+        next_tensordict.set("reward", next_tensordict.get("reward") - self.cost * moved.sum(-2))
+        return next_tensordict
 
 
 class StartCurriculum(Transform):

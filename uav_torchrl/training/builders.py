@@ -16,7 +16,7 @@ from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-from uav_torchrl.envs.shaping import PotentialShaping, StartCurriculum, mix_plan_pool
+from uav_torchrl.envs.shaping import MoveCost, PotentialShaping, StartCurriculum, mix_plan_pool
 from uav_torchrl.models import NavigatorQNet, PaperQNet
 from uav_torchrl.objectives import get_loss_entry, make_loss as _make_loss
 from uav_torchrl.training.replay import replay_transforms
@@ -90,7 +90,7 @@ def make_env_config(env_cfg: Mapping[str, Any]) -> UAVEnvConfig:
 def make_env(
     config: UAVEnvConfig, num_envs: int, device: str = "cpu", seed: int = 0, *,
     shaping_weight: float = 0.0, gamma: float = 0.99, random_start_fraction: float = 0.0,
-    fixed_plans: tuple[str, ...] = (), fixed_plan_share: float = 0.0,
+    fixed_plans: tuple[str, ...] = (), fixed_plan_share: float = 0.0, move_cost: float = 0.0,
 ) -> TransformedEnv:
     """The batched env with an episode-return counter ("episode_reward", the env's team reward).
 
@@ -98,7 +98,9 @@ def make_env(
     (StartCurriculum: that share of the resets take off at uniform positions) and
     ``shaping_weight`` > 0 (PotentialShaping with discount ``gamma``; after RewardSum, so
     "episode_reward" stays the env's own reward); ``fixed_plans`` with ``fixed_plan_share`` > 0
-    (floorplan="generated": that share of the pool replaced by the named plans, mix_plan_pool).
+    (floorplan="generated": that share of the pool replaced by the named plans, mix_plan_pool);
+    ``move_cost`` > 0 (MoveCost: that much off a UAV's reward in each slot it moves; after
+    RewardSum too).
     """
     env = UAVNavigationEnv(config, num_envs=num_envs, device=device, seed=seed)
     if fixed_plan_share > 0 and fixed_plans:
@@ -108,6 +110,8 @@ def make_env(
         transforms.insert(0, StartCurriculum(random_start_fraction, seed=seed))
     if shaping_weight > 0:
         transforms.append(PotentialShaping(gamma, shaping_weight))
+    if move_cost > 0:
+        transforms.append(MoveCost(move_cost))
     return TransformedEnv(env, Compose(*transforms))
 
 
