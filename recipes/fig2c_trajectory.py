@@ -15,7 +15,6 @@ from __future__ import annotations
 import time
 
 import hydra
-import torch
 from omegaconf import DictConfig
 
 from uav_torchrl import figures as F
