@@ -284,7 +284,8 @@ def ddpg_checkpoints(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dic
     # the JSAC state and reward, and the clip wall rule (a move into a wall is cut short at it)
     overrides = ["env=paper", *env_ov, "env.action_mode=continuous", "env.reward=drl_ec3", "env.state=jsac",
                  "env.wall_rule=clip", *_as_list(ec3.get("overrides"))]
-    return [train_ddpg(overrides, r["train_seed"], cache_dir, log) for r in reps], "trained by the recipe"
+    # each run's selected actor (best_policy.pt: eval.keep_best in the recipes' overrides)
+    return [selected_policy(train_ddpg(overrides, r["train_seed"], cache_dir, log)) for r in reps], "trained by the recipe"
 
 
 def ec3_fields(base: UAVEnvConfig, env_cfg: Mapping[str, Any]) -> dict[str, Any]:
