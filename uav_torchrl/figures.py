@@ -57,12 +57,6 @@ ZONE_UNIT = "zone widths"
 # ------------------------------------------------------------------ config
 
 
-def _leaves(tree: Any, prefix: str = "") -> dict[str, Any]:
-    if not isinstance(tree, Mapping) or not tree:
-        return {prefix: tree}
-    return {k2: v2 for k, v in tree.items() for k2, v2 in _leaves(v, f"{prefix}.{k}" if prefix else str(k)).items()}
-
-
 def command_line_overrides() -> list[str]:
     """The Hydra overrides of this run's command line ([] outside a Hydra app)."""
     from hydra.core.hydra_config import HydraConfig
@@ -164,6 +158,8 @@ def _key(cfg: DictConfig) -> str:
 
 
 def _leaves(tree: Any, prefix: str = "") -> dict[str, Any]:
+    """{"a.b.c": value} for every leaf of a nested mapping (an empty mapping has none); used by
+    ``resolve`` (the quick profile) and ``cached_run`` (config comparison)."""
     if isinstance(tree, Mapping):
         out: dict[str, Any] = {}
         for k, v in tree.items():
