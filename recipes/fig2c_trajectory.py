@@ -82,7 +82,8 @@ def main(cfg: DictConfig) -> None:
     if not drawn or set(drawn) - {"dqn", "navigator"}:
         raise ValueError(f"learned={drawn}: must name one or both of dqn, navigator")
     nav, _ = F.navigator_checkpoints(cfg, env_cfg, reps) if "navigator" in drawn else (None, None)
-    learned = F.Learned(drawn, config, ckpts, nav, None, None, "not drawn")
+    learned = F.Learned(policies=drawn, base=config, dqn=ckpts, navigator=nav, navigator_runs=None, drl_ec3=None,
+                        drl_ec3_status="not drawn")
 
     methods = [*drawn, *cfg.compare]
     runs: dict[str, list[dict]] = {m: [] for m in methods}
