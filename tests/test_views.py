@@ -89,6 +89,11 @@ def test_other_uavs_channel_hand_case():
     expected1 = torch.zeros(15, 15)
     expected1[7, 5] = expected1[10, 5] = 1.0
     assert torch.equal(td["agents", "view"][0, 1, 1], expected1)
+    # the views' grids are kept between calls: after a new start with UAVs 1-3 out of UAV 0's
+    # window, UAV 0 sees no other UAV (nothing is left of the first start)
+    far = torch.tensor([p0, (40 * CELL, 40 * CELL), (50 * CELL, 12 * CELL), (12 * CELL, 50 * CELL)])
+    td = start_at(env, far)
+    assert not td["agents", "view"][:, 0, 1].any()
 
 
 def test_coverage_and_link_channels_match_their_definitions_cell_by_cell():

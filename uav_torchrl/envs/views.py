@@ -8,7 +8,8 @@ channels are documented in docs/environment.md.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import threading
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
@@ -49,11 +50,13 @@ class ViewTables:
     box_rows: torch.Tensor  # [G + p - 1, G] 0/1: coarse grid row q sums zone rows q - p + 1 ... q (centred on u = q - p // 2)
     box_cols: torch.Tensor  # [G, p W] 0/1: the zone columns summed by the stored coarse columns (X % p, m0 + w), X = u + H
     box_first: int  # m0: the first stored column block X // p that can hold a zone (the others are 0)
+    # local_views' grids, kept between calls (see _grids); keyed by (scenarios, dtype, device, thread)
+    grids: dict = field(default_factory=dict, compare=False, repr=False)
 
     def to(self, device: torch.device | str) -> "ViewTables":
         names = ("fine_walls", "coarse_walls", "box_rows", "box_cols")
         moved = {k: getattr(self, k).to(device) for k in names}
-        return ViewTables(**{**self.__dict__, **moved})
+        return ViewTables(**{**{k: v for k, v in self.__dict__.items() if k != "grids"}, **moved})
 
 
 def view_tables(walls_m: torch.Tensor, config) -> ViewTables:
@@ -104,6 +107,31 @@ def _runs(grid: torch.Tensor, starts: torch.Tensor, length: int) -> torch.Tensor
     return table.index_select(0, starts.reshape(-1)).reshape(*starts.shape, length)
 
 
+MAX_CACHED_GRIDS = 4  # per ViewTables: distinct (scenarios, dtype, device, thread) keys kept
+
+
+def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """The two grids local_views gathers from, made once per (nb, dtype, device, thread) and kept.
+
+    fine [P + 2 nb, N + 1, N + 2h]: the P plans' padded wall rasters, then nb planes of other UAVs,
+    then nb planes of zones not covered. coarse [P + 4 nb, G + p, p, mx]: the P plans' coarse walls,
+    then the 4 zone-mean channels, nb planes each. Every call writes the same parts of the scenario
+    planes (and clears the UAV cells it set), so the rest stays as made: the walls and zeros are never
+    copied or filled again.
+    """
+    key = (nb, dtype, str(dev), threading.get_ident())
+    grids = t.grids.get(key)
+    if grids is None:
+        if len(t.grids) >= MAX_CACHED_GRIDS:
+            t.grids.pop(next(iter(t.grids)))
+        pool = t.fine_walls.shape[0]
+        fine_walls = t.fine_walls.reshape(pool, t.fine_cells + 1, -1).to(dtype)
+        fine = torch.cat([fine_walls, fine_walls.new_zeros(2 * nb, *fine_walls.shape[1:])])
+        coarse = torch.cat([t.coarse_walls.to(dtype), t.coarse_walls.new_zeros(4 * nb, *t.coarse_walls.shape[1:]).to(dtype)])
+        grids = t.grids[key] = (fine.to(dev), coarse.to(dev))
+    return grids
+
+
 def local_views(
     tables: ViewTables,
     position_m: torch.Tensor,
@@ -116,45 +144,42 @@ def local_views(
 
     position_m [N, K, 2], covered_count [N, M] (F_m), steps [N] or [N, 1] (t), link_map [N, M],
     plan_index [N] long. Returns (view [N, K, 3, S, S], view_coarse [N, K, 5, Sc, Sc]) float32,
-    channels FINE_CHANNELS and COARSE_CHANNELS; row 0 is the lowest y. Each scenario's channels are laid out once on a
-    padded grid; every row of every UAV's window is then a run of consecutive elements of it, and
-    all of them are gathered with one index_select.
+    channels FINE_CHANNELS and COARSE_CHANNELS; row 0 is the lowest y. Each channel is laid out once
+    per scenario on a padded grid (the walls once per plan, see _grids); every row of every UAV's
+    window is then a run of consecutive elements of it, and all of them are gathered with one
+    index_select.
     """
     t = tables
     nb, k = position_m.shape[:2]
     g, s, sc, p, h = t.grid_size, t.view_size, t.coarse_size, t.pool, t.view_size // 2
-    dev, nc = position_m.device, len(FINE_CHANNELS)
-    n = t.fine_cells
+    dev, dtype = position_m.device, covered_count.dtype
+    n, pool = t.fine_cells, t.fine_walls.shape[0]
     width, height = n + 2 * h, n + 1
+    fine, coarse_grid = _grids(t, nb, dtype, dev)
     plan = plan_index.reshape(nb).long()
-    # flat indices into the two grids (fine 3 N height width, coarse 5 N (G + p) (G + 2H + p) elements):
-    # int32 (half the traffic of int64) where they stay below 2^31, i.e. up to about 10^5 scenarios
-    size = nb * (3 * height * width + 5 * (g + p) * (g + 2 * (sc // 2) * p + p))
-    idx = torch.int32 if size < 2**31 else torch.int64
+    # flat indices into the two grids: int32 (half the traffic of int64) where they stay below 2^31
+    idx = torch.int32 if max(fine.numel(), coarse_grid.numel()) < 2**31 else torch.int64
     b = torch.arange(nb, dtype=idx, device=dev)[:, None]  # [N, 1]
-    dtype = covered_count.dtype
     uncovered = covered_count == 0  # [N, M] bool
 
-    # fine view [N, K, 3, S, S]: every channel on a per-scenario uint8 grid [3, N, n + 1, n + 2h]
-    # (channel-major; last row and the side columns: outside), every value 0 or 1: the plan's walls,
-    # the other UAVs and the zones not covered; every row of every view is a run of it
+    # fine view [N, K, 3, S, S]: walls, other UAVs, zones not covered, every value 0 or 1
     cell = torch.round(position_m / t.cell_m).to(idx).clamp(0, n - 1)  # [N, K, 2] (x, y)
     plane = height * width
-    grid = torch.zeros(nc, nb, height, width, dtype=torch.uint8, device=dev)
-    torch.index_select(t.fine_walls, 0, plan, out=grid[0].view(nb, -1))
     r = (n - 1) // g  # fine cells per zone; fine cell f lies in zone min(f // r, G - 1)
+    not_covered = fine[pool + nb :]
     wide = uncovered.view(torch.uint8).reshape(nb, g, g, 1).expand(nb, g, g, r).reshape(nb, g, 1, g * r)  # columns r times
-    grid[2, :, : r * g, h : h + r * g].view(nb, g, r, g * r).copy_(wide.expand(nb, g, r, g * r))  # and rows r times
-    grid[2, :, r * g, h : h + r * g] = grid[2, :, r * g - 1, h : h + r * g]  # the last cell row and column
-    grid[2, :, : r * g + 1, h + r * g] = grid[2, :, : r * g + 1, h + r * g - 1]
-    own = (b * height + cell[..., 1]) * width + cell[..., 0] + h  # [N, K]: the UAV's cell in one channel
-    grid[1].view(-1)[own.reshape(-1)] = 1
+    not_covered[:, : r * g, h : h + r * g].view(nb, g, r, g * r).copy_(wide.expand(nb, g, r, g * r))  # and rows r times
+    not_covered[:, r * g, h : h + r * g] = not_covered[:, r * g - 1, h : h + r * g]  # the last cell row and column
+    not_covered[:, : r * g + 1, h + r * g] = not_covered[:, : r * g + 1, h + r * g - 1]
+    own = ((pool + b) * height + cell[..., 1]) * width + cell[..., 0] + h  # [N, K]: the UAV's cell, other-UAVs planes
+    fine.view(-1)[own.reshape(-1)] = 1.0
     crowded = (own[:, :, None] == own[:, None, :]).sum(-1) > 1  # another UAV shares the UAV's own cell
     rows = cell[..., 1:2] - h + torch.arange(s, dtype=idx, device=dev)  # [N, K, S]
     rows = torch.where((rows >= 0) & (rows < n), rows, torch.full_like(rows, n))
-    base = (b * plane + cell[..., 0])[..., None] + rows * width  # [N, K, S] in channel 0
-    starts = base[:, :, None, :] + (torch.arange(nc, dtype=idx, device=dev) * (nb * plane))[:, None]  # [N, K, 3, S]
-    view = _runs(grid, starts, s).to(dtype)  # [N, K, 3, S, S]
+    planes = torch.stack([plan.to(idx), pool + b[:, 0], pool + nb + b[:, 0]], -1)  # [N, 3]
+    starts = (planes * plane)[:, None, :, None] + (cell[..., 0:1] + rows * width)[:, :, None, :]  # [N, K, 3, S]
+    view = _runs(fine, starts, s)  # [N, K, 3, S, S]
+    fine.view(-1)[own.reshape(-1)] = 0.0  # clear the other-UAVs planes for the next call
     view[:, :, 1, h, h] = crowded.to(dtype)  # the UAV itself sits in the centre cell
 
     # coarse view: means of the zone channels over p x p zones (two 0/1 matrix products on the
@@ -165,24 +190,22 @@ def local_views(
         ((b * (g * g) + zone[..., 1] * g + zone[..., 0]).reshape(-1),), torch.ones(nb * k, device=dev), accumulate=True
     )
     integer = torch.stack([count.reshape(nb, g * g), covered_count, uncovered.to(dtype), 2.0 * link_map]).reshape(4, nb, g, g)
-    q_len, big_h, (mx, nc) = g + p - 1, (sc // 2) * p, (t.coarse_walls.shape[-1], len(COARSE_CHANNELS))
+    q_len, big_h, mx = g + p - 1, (sc // 2) * p, t.coarse_walls.shape[-1]
     m0, blocks = t.box_first, t.box_cols.shape[1] // p
     box = torch.matmul(torch.matmul(t.box_rows, integer).reshape(-1, g), t.box_cols)  # [4 N q_len, p W]
     # means: counts / (K - 1), F_m / (p^2 t), zones / p^2, 2 link / (2 p^2)
     divisor = torch.tensor([max(t.num_uavs - 1, 1), p * p, p * p, 2 * p * p], dtype=dtype, device=dev)
     divisor = divisor[:, None].repeat(1, nb)
     divisor[1] *= steps.reshape(nb).clamp_min(1.0)
+    means = coarse_grid[pool:].view(4, nb, q_len + 1, p, mx)[:, :, :q_len, :, m0 : m0 + blocks]
+    torch.div(box.view(4, nb, q_len, p, blocks), divisor[..., None, None, None], out=means)
     row_stride, plane = p * mx, (q_len + 1) * p * mx
-    grid = torch.empty(nc, nb, q_len + 1, p, mx, device=dev)  # channel-major: channels 1-4 are one block
-    grid[1:].zero_()
-    torch.index_select(t.coarse_walls.reshape(t.coarse_walls.shape[0], -1), 0, plan, out=grid[0].view(nb, -1))
-    torch.div(box.view(4, nb, q_len, p, blocks), divisor[..., None, None, None], out=grid[1:, :, :q_len, :, m0 : m0 + blocks])
     q_rows = zone[..., 1:2] + torch.arange(sc, dtype=idx, device=dev) * p - big_h + p // 2  # [N, K, Sc]
     q_rows = torch.where((q_rows >= 0) & (q_rows < q_len), q_rows, torch.full_like(q_rows, q_len))
     column = (zone[..., 0] % p) * mx + zone[..., 0] // p  # [N, K]: where the UAV's first view column is stored
-    base = q_rows * row_stride + (column + b * plane)[..., None]  # [N, K, Sc] in channel 0
-    starts = base[:, :, None, :] + (torch.arange(nc, dtype=idx, device=dev) * (nb * plane))[:, None]  # [N, K, 5, Sc]
-    coarse = _runs(grid, starts, sc)  # [N, K, 5, Sc, Sc]
+    planes = torch.cat([plan.to(idx)[:, None], pool + b + nb * torch.arange(4, dtype=idx, device=dev)], -1)  # [N, 5]
+    starts = (planes * plane)[:, None, :, None] + (q_rows * row_stride + column[..., None])[:, :, None, :]  # [N, K, 5, Sc]
+    coarse = _runs(coarse_grid, starts, sc)  # [N, K, 5, Sc, Sc]
     centre = coarse[:, :, 1, sc // 2, sc // 2]
     coarse[:, :, 1, sc // 2, sc // 2] = (centre - 1.0 / max(t.num_uavs - 1, 1)).clamp(0.0, 1.0)  # the UAV itself
     return view, coarse
