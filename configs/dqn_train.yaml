@@ -28,7 +28,8 @@ env:
   reward: coverage
 
 shaping:                 # potential-based shaping (envs/shaping.py), discounted with loss.gamma
-  weight: 0.0            # > 0: Phi = -weight * (geodesic zone moves to the nearest uncovered zone) / grid_size
+  weight: 0.0            # > 0: Phi = -weight * (geodesic zone moves to the nearest target zone) / grid_size
+  target: never_covered  # the target zones: never_covered (F_m = 0 so far) or uncovered_now (no UAV covered it in the last slot)
   move_cost: 0.0         # > 0: this much off a UAV's reward in each slot it moves (not policy-preserving: a tie-breaker against wandering)
 
 curriculum:

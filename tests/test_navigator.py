@@ -344,6 +344,35 @@ def test_potential_shaping_telescopes():
     assert (roll["next", "agents", "potential"] <= 0).all() and (roll["next", "agents", "potential"] < 0).any()
 
 
+def test_uncovered_now_potential_by_brute_force():
+    """shaping.target=uncovered_now on the open hall (geodesic = Manhattan distance in zones): after
+    each slot Phi_k = -w d / G with d the fewest zone moves from UAV k's zone to a zone whose F_m did
+    not grow in that slot (brute force over all zones); 0 at the reset; the terms telescope."""
+    from uav_torchrl.envs import UAVEnvConfig
+    from uav_torchrl.training.builders import make_env
+
+    config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal",
+                                episode_steps=12, floorplan="open")
+    env = make_env(config, 2, seed=1, shaping_weight=2.0, gamma=1.0, shaping_target="uncovered_now")
+    td = env.reset()
+    assert torch.equal(td["agents", "potential"], torch.zeros(2, 3, 1))
+    roll = env.rollout(12, break_when_any_done=False, tensordict=td, auto_reset=False)
+    g, zone_m = config.grid_size, config.area_m / config.grid_size
+    before = torch.cat([td["covered_count"][:, None], roll["next", "covered_count"][:, :-1]], 1)
+    assert (roll["next", "covered_count"] > before).any()  # some zones are covered
+    for b in range(2):
+        for t in range(12):
+            targets = (roll["next", "covered_count"][b, t] <= before[b, t]).nonzero()[:, 0].tolist()
+            for k in range(3):
+                x, y = (roll["next", "agents", "position_m"][b, t, k] / zone_m).floor().long().clamp(0, g - 1).tolist()
+                d = min((abs(m % g - x) + abs(m // g - y) for m in targets), default=0)
+                assert roll["next", "agents", "potential"][b, t, k, 0].item() == pytest.approx(-2.0 * d / g), (b, t, k)
+    shaped = roll["next", "reward"].sum(1)
+    plain = roll["next", "episode_reward"][:, -1]
+    assert torch.allclose(shaped - plain, roll["next", "agents", "potential"][:, -1].sum(1), atol=1e-4)
+    assert (roll["next", "agents", "potential"] < 0).any()
+
+
 def test_move_cost_charges_exactly_the_moves():
     """shaping.move_cost=c: over a random rollout, the team's training reward is the env's own
     reward minus c times the number of (UAV, slot) pairs whose action was not hover (0)."""

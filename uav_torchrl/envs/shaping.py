@@ -2,8 +2,10 @@
 
 PotentialShaping (Ng, Harada & Russell 1999): each UAV's reward gains gamma * Phi(s') - Phi(s)
 with Phi_k(s) = -weight * d_k / G, d_k the geodesic distance in zone moves from UAV k's zone to
-the nearest zone not yet covered in this episode (F_m = 0; d = 0 once every zone was covered),
-G the grid size. A potential-based term changes every policy's return by -Phi(s_0) only, so the
+the nearest target zone (d = 0 where there is none), G the grid size. Target "never_covered":
+the zones not yet covered in this episode (F_m = 0); "uncovered_now": the zones no UAV covered in
+the last slot (F_m did not grow; every zone at the reset), which stops pulling a UAV on once its
+own disk is covered: it points away from the other UAVs' disks, not on to fresh ground. A potential-based term changes every policy's return by -Phi(s_0) only, so the
 optimal policy stays optimal. The team reward gains the sum over UAVs.
 
 MoveCost: each UAV's reward loses ``cost`` in every slot where it chose a move (not hover), the
@@ -28,6 +30,7 @@ from uav_torchrl.world.geodesic import UNREACHABLE, zone_distances
 __all__ = ["MoveCost", "PotentialShaping", "StartCurriculum", "frontier_distance", "mix_plan_pool"]
 
 POTENTIAL_KEY = ("agents", "potential")
+SHAPING_TARGETS = ("never_covered", "uncovered_now")
 
 
 def frontier_distance(
@@ -49,11 +52,13 @@ class PotentialShaping(Transform):
     Reads "covered_count" [B, M] and ("agents", "position_m"); keeps Phi in ("agents", "potential").
     """
 
-    def __init__(self, gamma: float, weight: float = 1.0):
+    def __init__(self, gamma: float, weight: float = 1.0, target: str = "never_covered"):
         super().__init__()
         if not 0.0 < gamma <= 1.0:
             raise ValueError(f"shaping gamma={gamma!r}: must lie in (0, 1]")
-        self.gamma, self.weight = float(gamma), float(weight)
+        if target not in SHAPING_TARGETS:
+            raise ValueError(f"shaping.target={target!r}: must be one of {SHAPING_TARGETS}")
+        self.gamma, self.weight, self.target = float(gamma), float(weight), target
         self._table: torch.Tensor | None = None
         self._key: int | None = None
 
@@ -76,21 +81,33 @@ class PotentialShaping(Transform):
             self._key = key
         return self._table
 
-    def potential(self, td: TensorDictBase) -> torch.Tensor:
+    def potential(self, td: TensorDictBase, previous: TensorDictBase | None = None) -> torch.Tensor:
+        """Phi [B, K, 1] of the state in td; target "uncovered_now" compares its F_m with ``previous``'s
+        (None: a reset, nothing covered yet)."""
         c = self._base().config
         covered = td.get("covered_count", None)
         if covered is None:
             raise ValueError("env.shaping needs the env key 'covered_count' (env.observation=local)")
+        if self.target == "never_covered":
+            target = covered == 0
+        elif previous is None:
+            target = torch.ones_like(covered, dtype=torch.bool)
+        else:
+            target = covered <= previous.get("covered_count")
         col, row = zone_of(td.get(("agents", "position_m")), c.zone_m, c.grid_size)
-        d = frontier_distance(row * c.grid_size + col, covered == 0, self.table(), td.get("plan_index", None))
+        d = frontier_distance(row * c.grid_size + col, target, self.table(), td.get("plan_index", None))
         return (-self.weight * d / c.grid_size)[..., None]  # [B, K, 1]
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        tensordict_reset.set(POTENTIAL_KEY, self.potential(tensordict_reset))
+        phi = self.potential(tensordict_reset)
+        reset = tensordict.get("_reset", None) if tensordict is not None else None
+        if reset is not None and POTENTIAL_KEY in tensordict.keys(True):  # partial reset: the others keep theirs
+            phi = torch.where(reset.reshape(-1, 1, 1), phi, tensordict.get(POTENTIAL_KEY))
+        tensordict_reset.set(POTENTIAL_KEY, phi)
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        phi_next = self.potential(next_tensordict)
+        phi_next = self.potential(next_tensordict, tensordict)
         bonus = self.gamma * phi_next - tensordict.get(POTENTIAL_KEY)
         next_tensordict.set(("agents", "reward"), next_tensordict.get(("agents", "reward")) + bonus)
         next_tensordict.set("reward", next_tensordict.get("reward") + bonus.sum(-2))

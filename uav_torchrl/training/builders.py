@@ -91,12 +91,13 @@ def make_env(
     config: UAVEnvConfig, num_envs: int, device: str = "cpu", seed: int = 0, *,
     shaping_weight: float = 0.0, gamma: float = 0.99, random_start_fraction: float = 0.0,
     fixed_plans: tuple[str, ...] = (), fixed_plan_share: float = 0.0, move_cost: float = 0.0,
+    shaping_target: str = "never_covered",
 ) -> TransformedEnv:
     """The batched env with an episode-return counter ("episode_reward", the env's team reward).
 
     Training options, each a TorchRL transform (envs/shaping.py): ``random_start_fraction`` > 0
     (StartCurriculum: that share of the resets take off at uniform positions) and
-    ``shaping_weight`` > 0 (PotentialShaping with discount ``gamma``; after RewardSum, so
+    ``shaping_weight`` > 0 (PotentialShaping towards ``shaping_target`` with discount ``gamma``; after RewardSum, so
     "episode_reward" stays the env's own reward); ``fixed_plans`` with ``fixed_plan_share`` > 0
     (floorplan="generated": that share of the pool replaced by the named plans, mix_plan_pool);
     ``move_cost`` > 0 (MoveCost: that much off a UAV's reward in each slot it moves; after
@@ -109,7 +110,7 @@ def make_env(
     if random_start_fraction > 0:
         transforms.insert(0, StartCurriculum(random_start_fraction, seed=seed))
     if shaping_weight > 0:
-        transforms.append(PotentialShaping(gamma, shaping_weight))
+        transforms.append(PotentialShaping(gamma, shaping_weight, shaping_target))
     if move_cost > 0:
         transforms.append(MoveCost(move_cost))
     return TransformedEnv(env, Compose(*transforms))
