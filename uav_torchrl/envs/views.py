@@ -29,10 +29,10 @@ SINR_LOW_DB, SINR_HIGH_DB = -20.0, 30.0  # the per-UAV SINR scalar: clamp to thi
 class ViewTables:
     """Static data of the views for a pool of P floor plans (built once by ``view_tables``).
 
-    fine_walls [P, (N + 1) (N + 2h)] uint8: each plan's fine wall raster (N = area / cell + 1 cells
-    per side) padded with h = S // 2 outside columns on each side and one outside row on top (all 1).
-    coarse_walls [P, G + p, p, mx]: the coarse walls channel laid out as the coarse grid of
-    ``local_views`` (row q = u + p // 2 for the cell centred on zone row u, last row: outside;
+    fine_walls [P, (N + 2h) (N + 2h)] uint8: each plan's fine wall raster (N = area / cell + 1 cells
+    per side) padded with h = S // 2 outside cells (all 1) on every side.
+    coarse_walls [P, G + p + 1, p, mx]: the coarse walls channel laid out as the coarse grid of
+    ``local_views`` (row q + 1, q = u + p // 2, for the cell centred on zone row u; first and last rows: outside;
     column X = u + H at (X % p, X // p), H = (Sc // 2) p).
     """
 
@@ -69,7 +69,7 @@ def view_tables(walls_m: torch.Tensor, config) -> ViewTables:
     pool = int(round(config.coarse_cell_m / zone))  # zones per coarse cell (validated odd)
     fine = wall_cells(walls, config.area_m, cell)  # [P, N, N]
     n, h = fine.shape[-1], s // 2
-    fine_walls = torch.cat([F.pad(fine, (h, h), value=1.0), torch.ones(len(walls), 1, n + 2 * h)], 1)  # [P, N + 1, N + 2h]
+    fine_walls = F.pad(fine, (h, h, h, h), value=1.0)  # [P, N + 2h, N + 2h]
     # coarse walls: the coarse cell centred on zone u covers fine cells r (u - p // 2) ... r (u + p // 2 + 1)
     big_h = (sc // 2) * pool
     pad = per_zone * (big_h + pool // 2)
@@ -80,13 +80,14 @@ def view_tables(walls_m: torch.Tensor, config) -> ViewTables:
     hi = per_zone * (u + pool // 2 + 1) + pad + 1  # exclusive
     box = integral[:, hi][:, :, hi] - integral[:, lo][:, :, hi] - integral[:, hi][:, :, lo] + integral[:, lo][:, :, lo]
     box = (box / float(per_zone * pool + 1) ** 2).clamp(0.0, 1.0)  # [P, U, U], U = G + 2H: cell centred on zone u at u + H
-    # the coarse grid layout (see local_views): rows q = u + p // 2 in [0, G + p - 1) plus an
-    # outside row; columns X = u + H in [0, mx p) stored at (X % p, X // p)
+    # the coarse grid layout (see local_views): rows q = u + p // 2 in [0, G + p - 1) stored at q + 1
+    # between two outside rows; columns X = u + H in [0, mx p) stored at (X % p, X // p)
     q_len, mx = g + pool - 1, -(-(g + 2 * big_h) // pool)
     q_u = torch.arange(q_len) - pool // 2 + big_h  # index into box's u + H axis
-    rows_part = torch.cat([box[:, q_u], torch.ones(len(walls), 1, box.shape[-1])], 1)  # [P, q_len + 1, U]
-    cols = F.pad(rows_part, (0, mx * pool - box.shape[-1]), value=1.0)  # [P, q_len + 1, mx p]
-    coarse_walls = cols.reshape(len(walls), q_len + 1, mx, pool).transpose(2, 3)  # [P, q_len + 1, p, mx]
+    outside = torch.ones(len(walls), 1, box.shape[-1])
+    rows_part = torch.cat([outside, box[:, q_u], outside], 1)  # [P, q_len + 2, U]
+    cols = F.pad(rows_part, (0, mx * pool - box.shape[-1]), value=1.0)  # [P, q_len + 2, mx p]
+    coarse_walls = cols.reshape(len(walls), q_len + 2, mx, pool).transpose(2, 3)  # [P, q_len + 2, p, mx]
     zones = torch.arange(g)
     near = lambda centre: ((zones[None, :] - centre[:, None]).abs() <= pool // 2).float()  # noqa: E731  [len, G]
     box_rows = near(torch.arange(q_len) - pool // 2)  # [q_len, G]
@@ -113,8 +114,8 @@ MAX_CACHED_GRIDS = 4  # per ViewTables: distinct (scenarios, dtype, device, thre
 def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     """The two grids local_views gathers from, made once per (nb, dtype, device, thread) and kept.
 
-    fine [P + 2 nb, N + 1, N + 2h]: the P plans' padded wall rasters, then nb planes of other UAVs,
-    then nb planes of zones not covered. coarse [P + 4 nb, G + p, p, mx]: the P plans' coarse walls,
+    fine [P + 2 nb, N + 2h, N + 2h]: the P plans' padded wall rasters, then nb planes of other UAVs,
+    then nb planes of zones not covered. coarse [P + 4 nb, G + p + 1, p, mx]: the P plans' coarse walls,
     then the 4 zone-mean channels, nb planes each. Every call writes the same parts of the scenario
     planes (and clears the UAV cells it set), so the rest stays as made: the walls and zeros are never
     copied or filled again.
@@ -125,7 +126,8 @@ def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tup
         if len(t.grids) >= MAX_CACHED_GRIDS:
             t.grids.pop(next(iter(t.grids)))
         pool = t.fine_walls.shape[0]
-        fine_walls = t.fine_walls.reshape(pool, t.fine_cells + 1, -1).to(dtype)
+        side = t.fine_cells + 2 * (t.view_size // 2)
+        fine_walls = t.fine_walls.reshape(pool, side, side).to(dtype)
         fine = torch.cat([fine_walls, fine_walls.new_zeros(2 * nb, *fine_walls.shape[1:])])
         coarse = torch.cat([t.coarse_walls.to(dtype), t.coarse_walls.new_zeros(4 * nb, *t.coarse_walls.shape[1:]).to(dtype)])
         grids = t.grids[key] = (fine.to(dev), coarse.to(dev))
@@ -154,7 +156,7 @@ def local_views(
     g, s, sc, p, h = t.grid_size, t.view_size, t.coarse_size, t.pool, t.view_size // 2
     dev, dtype = position_m.device, covered_count.dtype
     n, pool = t.fine_cells, t.fine_walls.shape[0]
-    width, height = n + 2 * h, n + 1
+    width = height = n + 2 * h
     fine, coarse_grid = _grids(t, nb, dtype, dev)
     plan = plan_index.reshape(nb).long()
     # flat indices into the two grids: int32 (half the traffic of int64) where they stay below 2^31
@@ -168,40 +170,43 @@ def local_views(
     r = (n - 1) // g  # fine cells per zone; fine cell f lies in zone min(f // r, G - 1)
     not_covered = fine[pool + nb :]
     wide = uncovered.view(torch.uint8).reshape(nb, g, g, 1).expand(nb, g, g, r).reshape(nb, g, 1, g * r)  # columns r times
-    not_covered[:, : r * g, h : h + r * g].view(nb, g, r, g * r).copy_(wide.expand(nb, g, r, g * r))  # and rows r times
-    not_covered[:, r * g, h : h + r * g] = not_covered[:, r * g - 1, h : h + r * g]  # the last cell row and column
-    not_covered[:, : r * g + 1, h + r * g] = not_covered[:, : r * g + 1, h + r * g - 1]
-    own = ((pool + b) * height + cell[..., 1]) * width + cell[..., 0] + h  # [N, K]: the UAV's cell, other-UAVs planes
-    fine.view(-1)[own.reshape(-1)] = 1.0
-    crowded = (own[:, :, None] == own[:, None, :]).sum(-1) > 1  # another UAV shares the UAV's own cell
-    rows = cell[..., 1:2] - h + torch.arange(s, dtype=idx, device=dev)  # [N, K, S]
-    rows = torch.where((rows >= 0) & (rows < n), rows, torch.full_like(rows, n))
+    inside = not_covered[:, h : h + r * g + 1, h : h + r * g + 1]  # the N x N cells of the hall
+    inside[:, : r * g, : r * g].view(nb, g, r, g * r).copy_(wide.expand(nb, g, r, g * r))  # and rows r times
+    inside[:, r * g, : r * g] = inside[:, r * g - 1, : r * g]  # the last cell row and column
+    inside[:, :, r * g] = inside[:, :, r * g - 1]
+    corner = (cell[..., 1] * width + cell[..., 0])[..., None, None]  # [N, K, 1, 1]: the window's first cell
+    own = ((pool + b) * height + h) * width + h + corner[..., 0, 0]  # [N, K]: the UAV's cell, other-UAVs planes
+    flat, own = fine.view(-1), own.reshape(-1).long()
+    flat.index_add_(0, own, torch.ones(nb * k, dtype=dtype, device=dev))  # UAVs per cell ...
+    crowded = flat.index_select(0, own).view(nb, k) > 1  # ... another UAV shares the UAV's own cell
+    flat.index_fill_(0, own, 1.0)  # the channel is 0 / 1
     planes = torch.stack([plan.to(idx), pool + b[:, 0], pool + nb + b[:, 0]], -1)  # [N, 3]
-    starts = (planes * plane)[:, None, :, None] + (cell[..., 0:1] + rows * width)[:, :, None, :]  # [N, K, 3, S]
+    starts = (planes * plane)[:, None, :, None] + corner + torch.arange(s, dtype=idx, device=dev) * width  # [N, K, 3, S]
     view = _runs(fine, starts, s)  # [N, K, 3, S, S]
-    fine.view(-1)[own.reshape(-1)] = 0.0  # clear the other-UAVs planes for the next call
+    flat.index_fill_(0, own, 0.0)  # clear the other-UAVs planes for the next call
     view[:, :, 1, h, h] = crowded.to(dtype)  # the UAV itself sits in the centre cell
 
-    # coarse view: means of the zone channels over p x p zones (two 0/1 matrix products on the
+    # coarse view: means of the zone channels over p x p zones (0/1 matrix products on the
     # integer-valued channels: exact) on a grid whose column X = u + H (the cell centred on zone
     # column u) is stored at (X % p, X // p), so that a view row (Sc cells p zones apart) is a run of it
     zone = (position_m / t.zone_m).floor().to(idx).clamp(0, g - 1)  # [N, K, 2]
-    count = torch.zeros(nb * g * g, device=dev).index_put_(
-        ((b * (g * g) + zone[..., 1] * g + zone[..., 0]).reshape(-1),), torch.ones(nb * k, device=dev), accumulate=True
-    )
-    integer = torch.stack([count.reshape(nb, g * g), covered_count, uncovered.to(dtype), 2.0 * link_map]).reshape(4, nb, g, g)
     q_len, big_h, mx = g + p - 1, (sc // 2) * p, t.coarse_walls.shape[-1]
     m0, blocks = t.box_first, t.box_cols.shape[1] // p
-    box = torch.matmul(torch.matmul(t.box_rows, integer).reshape(-1, g), t.box_cols)  # [4 N q_len, p W]
-    # means: counts / (K - 1), F_m / (p^2 t), zones / p^2, 2 link / (2 p^2)
-    divisor = torch.tensor([max(t.num_uavs - 1, 1), p * p, p * p, 2 * p * p], dtype=dtype, device=dev)
-    divisor = divisor[:, None].repeat(1, nb)
-    divisor[1] *= steps.reshape(nb).clamp_min(1.0)
-    means = coarse_grid[pool:].view(4, nb, q_len + 1, p, mx)[:, :, :q_len, :, m0 : m0 + blocks]
-    torch.div(box.view(4, nb, q_len, p, blocks), divisor[..., None, None, None], out=means)
-    row_stride, plane = p * mx, (q_len + 1) * p * mx
+    means = coarse_grid[pool:].view(4, nb, q_len + 2, p, mx)[:, :, 1 : q_len + 1, :, m0 : m0 + blocks]
+    # the UAV counts: each UAV adds the outer product of its zone's row of box_rows and column of box_cols
+    rows_k = t.box_rows.T.index_select(0, zone[..., 1].reshape(-1)).view(nb, k, q_len)
+    cols_k = t.box_cols.index_select(0, zone[..., 0].reshape(-1)).view(nb, k, -1)
+    counts = torch.bmm(rows_k.transpose(1, 2), cols_k)  # [N, q_len, p W]
+    torch.div(counts.view(nb, q_len, p, blocks), float(max(t.num_uavs - 1, 1)), out=means[0])
+    integer = torch.stack([covered_count, uncovered.to(dtype), 2.0 * link_map]).view(3, nb, g, g)
+    box = torch.matmul(torch.matmul(t.box_rows, integer).view(-1, g), t.box_cols)  # [3 N q_len, p W]
+    # means: F_m / (p^2 t), zones / p^2, 2 link / (2 p^2)
+    divisor = torch.tensor([p * p, p * p, 2 * p * p], dtype=dtype, device=dev)[:, None].repeat(1, nb)
+    divisor[0] *= steps.reshape(nb).clamp_min(1.0)
+    torch.div(box.view(3, nb, q_len, p, blocks), divisor[..., None, None, None], out=means[1:])
+    row_stride, plane = p * mx, (q_len + 2) * p * mx
     q_rows = zone[..., 1:2] + torch.arange(sc, dtype=idx, device=dev) * p - big_h + p // 2  # [N, K, Sc]
-    q_rows = torch.where((q_rows >= 0) & (q_rows < q_len), q_rows, torch.full_like(q_rows, q_len))
+    q_rows = q_rows.clamp(-1, q_len) + 1  # outside the grid: one of the two outside rows
     column = (zone[..., 0] % p) * mx + zone[..., 0] // p  # [N, K]: where the UAV's first view column is stored
     planes = torch.cat([plan.to(idx)[:, None], pool + b + nb * torch.arange(4, dtype=idx, device=dev)], -1)  # [N, 5]
     starts = (planes * plane)[:, None, :, None] + (q_rows * row_stride + column[..., None])[:, :, None, :]  # [N, K, 5, Sc]
