@@ -5,8 +5,9 @@ with Phi_k(s) = -weight * d_k / G, d_k the geodesic distance in zone moves from 
 the nearest target zone (d = 0 where there is none), G the grid size. Target "never_covered":
 the zones not yet covered in this episode (F_m = 0); "uncovered_now": the zones no UAV covered in
 the last slot (F_m did not grow; every zone at the reset), which stops pulling a UAV on once its
-own disk is covered: it points away from the other UAVs' disks, not on to fresh ground. A potential-based term changes every policy's return by -Phi(s_0) only, so the
-optimal policy stays optimal. The team reward gains the sum over UAVs.
+own disk is covered: it points away from the other UAVs' disks, not on to fresh ground. A
+potential-based term changes every policy's return by -Phi(s_0) only, so the optimal policy
+stays optimal. The team reward gains the sum over UAVs.
 
 MoveCost: each UAV's reward loses ``cost`` in every slot where it chose a move (not hover), the
 team reward the sum; unlike the potential this changes the optimal policy (it prefers hovering

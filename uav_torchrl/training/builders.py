@@ -97,8 +97,8 @@ def make_env(
 
     Training options, each a TorchRL transform (envs/shaping.py): ``random_start_fraction`` > 0
     (StartCurriculum: that share of the resets take off at uniform positions) and
-    ``shaping_weight`` > 0 (PotentialShaping towards ``shaping_target`` with discount ``gamma``; after RewardSum, so
-    "episode_reward" stays the env's own reward); ``fixed_plans`` with ``fixed_plan_share`` > 0
+    ``shaping_weight`` > 0 (PotentialShaping towards ``shaping_target`` with discount ``gamma``;
+    after RewardSum, so "episode_reward" stays the env's own reward); ``fixed_plans`` with ``fixed_plan_share`` > 0
     (floorplan="generated": that share of the pool replaced by the named plans, mix_plan_pool);
     ``move_cost`` > 0 (MoveCost: that much off a UAV's reward in each slot it moves; after
     RewardSum too).
