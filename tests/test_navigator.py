@@ -373,6 +373,30 @@ def test_uncovered_now_potential_by_brute_force():
     assert (roll["next", "agents", "potential"] < 0).any()
 
 
+def test_uncovered_now_potential_survives_a_partial_reset():
+    """A partial reset ("_reset" = [True, False]) restarts scenario 0 with Phi = 0 (nothing covered
+    yet) and leaves scenario 1's potential as it was: its last slot's coverage is not forgotten."""
+    from torchrl.envs.utils import step_mdp
+
+    from uav_torchrl.envs import UAVEnvConfig
+    from uav_torchrl.training.builders import make_env
+
+    config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal",
+                                episode_steps=12, floorplan="open")
+    env = make_env(config, 2, seed=1, shaping_weight=2.0, gamma=1.0, shaping_target="uncovered_now")
+    td = env.reset()
+    g = torch.Generator().manual_seed(0)
+    for _ in range(4):
+        td["agents", "action"] = torch.randint(0, 5, (2, 3), generator=g)
+        td = step_mdp(env.step(td))
+    before = td["agents", "potential"].clone()
+    assert (before[1] < 0).all()  # scenario 1's UAVs are away from the uncovered zones
+    td["_reset"] = torch.tensor([[True], [False]])
+    out = env.reset(td)
+    assert torch.equal(out["agents", "potential"][0], torch.zeros(3, 1))
+    assert torch.equal(out["agents", "potential"][1], before[1])
+
+
 def test_move_cost_charges_exactly_the_moves():
     """shaping.move_cost=c: over a random rollout, the team's training reward is the env's own
     reward minus c times the number of (UAV, slot) pairs whose action was not hover (0)."""

@@ -100,11 +100,8 @@ class PotentialShaping(Transform):
         return (-self.weight * d / c.grid_size)[..., None]  # [B, K, 1]
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        phi = self.potential(tensordict_reset)
-        reset = tensordict.get("_reset", None) if tensordict is not None else None
-        if reset is not None and POTENTIAL_KEY in tensordict.keys(True):  # partial reset: the others keep theirs
-            phi = torch.where(reset.reshape(-1, 1, 1), phi, tensordict.get(POTENTIAL_KEY))
-        tensordict_reset.set(POTENTIAL_KEY, phi)
+        # a partial reset keeps the other scenarios' potential: TorchRL restores their entries
+        tensordict_reset.set(POTENTIAL_KEY, self.potential(tensordict_reset))
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
