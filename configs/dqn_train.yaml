@@ -32,6 +32,9 @@ shaping:                 # potential-based shaping (envs/shaping.py), discounted
   target: never_covered  # the target zones: never_covered (F_m = 0 so far) or uncovered_now (no UAV covered it in the last slot)
   move_cost: 0.0         # > 0: this much off a UAV's reward in each slot it moves (not policy-preserving: a tie-breaker against wandering)
 
+time_limit: truncated    # the episode limit for the learner: truncated (bootstrap past step T) or terminal (the return
+                         # ends at T: the navigator observes t / T; envs/shaping.py TimeLimitTerminal)
+
 curriculum:
   random_start_fraction: 0.0   # share of training resets that take off at uniform positions (evaluation: eval.env)
   fixed_plans: [paper_hall]    # env.floorplan=generated: plans mixed into the training pool ...

@@ -98,6 +98,12 @@ def test_td_target_max_ranges_over_legal_next_moves(loss_name):
     td = _transition(1, k, torch.ones(1, k, A, dtype=torch.bool), torch.full((1, k, 1), r), action)
     loss(td)
     assert torch.allclose(td["td_error"], torch.full_like(td["td_error"], (1.0 - (r + gamma * 10.0)) ** 2))
+    # a terminal next state (time_limit="terminal" at t = T) gives the target r alone
+    td = _transition(1, k, torch.ones(1, k, A, dtype=torch.bool), torch.full((1, k, 1), r), action)
+    td["next", "agents", "terminated"] = torch.ones(1, k, 1, dtype=torch.bool)
+    td["next", "agents", "done"] = torch.ones(1, k, 1, dtype=torch.bool)
+    loss(td)
+    assert torch.allclose(td["td_error"], torch.full_like(td["td_error"], (1.0 - r) ** 2))
 
 
 def test_greedy_and_random_moves_are_legal():
@@ -342,6 +348,33 @@ def test_potential_shaping_telescopes():
     phi_end = roll["next", "agents", "potential"][:, -1].sum(1)  # [2, 1]
     assert torch.allclose(shaped - plain, phi_end, atol=1e-4)
     assert (roll["next", "agents", "potential"] <= 0).all() and (roll["next", "agents", "potential"] < 0).any()
+
+
+def test_terminal_time_limit_ends_the_return_and_the_potential():
+    """time_limit="terminal": only the last slot (t = T) is flagged terminated, team and per UAV, and
+    none is truncated; Phi(s_T) = 0, so with gamma = 1 the shaping terms of the episode sum to exactly
+    -Phi(s_0) = 0 (the shaped return equals the plain one). The default keeps the env's truncation."""
+    from uav_torchrl.envs import UAVEnvConfig
+    from uav_torchrl.training.builders import make_env
+
+    config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal", episode_steps=30)
+    env = make_env(config, 2, seed=0, shaping_weight=2.0, gamma=1.0, time_limit="terminal")
+    roll = env.rollout(30, break_when_any_done=False)
+    nxt = roll["next"]
+    last = torch.arange(30) == 29
+    for prefix, shape in (((), (2, 30, 1)), (("agents",), (2, 30, 3, 1))):
+        terminated = nxt[(*prefix, "terminated")]
+        assert terminated.shape == shape
+        assert torch.equal(terminated, last.view(1, 30, *[1] * (len(shape) - 2)).expand(shape))
+        assert not nxt[(*prefix, "truncated")].any()
+        assert torch.equal(nxt[(*prefix, "done")], terminated)
+    assert torch.equal(nxt["agents", "potential"][:, -1], torch.zeros(2, 3, 1))
+    assert (nxt["agents", "potential"][:, :-1] < 0).any()  # the potential is not 0 along the way
+    assert torch.allclose(nxt["reward"].sum(1), nxt["episode_reward"][:, -1], atol=1e-4)
+    plain = make_env(config, 2, seed=0).rollout(30, break_when_any_done=False)["next"]
+    assert plain["truncated"][:, -1].all() and not plain["terminated"].any()
+    with pytest.raises(ValueError, match="time_limit"):
+        make_env(config, 2, time_limit="never")
 
 
 def test_uncovered_now_potential_by_brute_force():

@@ -13,6 +13,12 @@ MoveCost: each UAV's reward loses ``cost`` in every slot where it chose a move (
 team reward the sum; unlike the potential this changes the optimal policy (it prefers hovering
 whenever a move gains less than ``cost``): a tie-breaker against wandering.
 
+TimeLimitTerminal: the episode limit becomes a termination for the learner: at step T the
+"terminated" flags (team and per UAV) are set and "truncated" cleared, so TD targets stop there
+instead of bootstrapping past the end. Right where the policy observes t / T (the navigator's
+scalars): its return is then the finite-horizon sum the coverage score counts. PotentialShaping
+sets Phi = 0 at a terminal state, which keeps the shaped optimal policy the same (Ng et al.).
+
 StartCurriculum: at each reset, a fraction ``random_fraction`` of the scenarios take off at
 uniform wall-free positions, the rest at the configured start (the paper's: above the BSs).
 Evaluation never uses these transforms (recipes evaluate on the bare env).
@@ -28,7 +34,7 @@ from torchrl.envs import Transform
 from uav_torchrl.world import zone_of
 from uav_torchrl.world.geodesic import UNREACHABLE, zone_distances
 
-__all__ = ["MoveCost", "PotentialShaping", "StartCurriculum", "frontier_distance", "mix_plan_pool"]
+__all__ = ["MoveCost", "PotentialShaping", "StartCurriculum", "TimeLimitTerminal", "frontier_distance", "mix_plan_pool"]
 
 POTENTIAL_KEY = ("agents", "potential")
 SHAPING_TARGETS = ("never_covered", "uncovered_now")
@@ -106,6 +112,9 @@ class PotentialShaping(Transform):
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         phi_next = self.potential(next_tensordict, tensordict)
+        terminated = next_tensordict.get(("agents", "terminated"), None)
+        if terminated is not None:  # Phi = 0 at a terminal state
+            phi_next = torch.where(terminated, torch.zeros_like(phi_next), phi_next)
         bonus = self.gamma * phi_next - tensordict.get(POTENTIAL_KEY)
         next_tensordict.set(("agents", "reward"), next_tensordict.get(("agents", "reward")) + bonus)
         next_tensordict.set("reward", next_tensordict.get("reward") + bonus.sum(-2))
@@ -132,6 +141,18 @@ class MoveCost(Transform):
         moved = (tensordict.get(("agents", "action")) != 0).to(next_tensordict.get("reward").dtype)[..., None]
         next_tensordict.set(("agents", "reward"), next_tensordict.get(("agents", "reward")) - self.cost * moved)
         next_tensordict.set("reward", next_tensordict.get("reward") - self.cost * moved.sum(-2))
+        return next_tensordict
+
+
+class TimeLimitTerminal(Transform):
+    """Where "truncated" [B, 1] (and ("agents", "truncated") [B, K, 1]) is set, sets "terminated"
+    and clears "truncated"; "done" is unchanged (module docstring). Goes before PotentialShaping."""
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        for prefix in ((), ("agents",)):
+            truncated = next_tensordict.get((*prefix, "truncated"))
+            next_tensordict.set((*prefix, "terminated"), next_tensordict.get((*prefix, "terminated")) | truncated)
+            next_tensordict.set((*prefix, "truncated"), torch.zeros_like(truncated))
         return next_tensordict
 
 

@@ -296,6 +296,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         "shaping_weight": float(cfg.get("shaping", {}).get("weight", 0.0)), "gamma": float(cfg.loss.gamma),
         "move_cost": float(cfg.get("shaping", {}).get("move_cost", 0.0)),
         "shaping_target": str(cfg.get("shaping", {}).get("target", "never_covered")),
+        "time_limit": str(cfg.get("time_limit", "truncated")),
         "random_start_fraction": float(cfg.get("curriculum", {}).get("random_start_fraction", 0.0)),
         "fixed_plans": tuple(cfg.get("curriculum", {}).get("fixed_plans", ()) or ()),
         "fixed_plan_share": float(cfg.get("curriculum", {}).get("fixed_plan_share", 0.0)),
