@@ -96,6 +96,33 @@ def test_other_uavs_channel_hand_case():
     assert not td["agents", "view"][:, 0, 1].any()
 
 
+def test_kept_grids_give_the_views_of_fresh_ones_through_steps_resets_and_replays():
+    """local_views rewrites only the not-covered zones that changed since its last call on the same
+    grids: through env steps, a partial reset (every zone of scenario 0 uncovered again) and a
+    replay-like batch of unrelated states, its views equal those of tables made fresh for each call
+    (which lay every zone out; that path is checked cell by cell below)."""
+    from uav_torchrl.envs.views import local_views, view_tables
+
+    env = make_env(k=3, floorplan="paper_hall")
+    td = env.reset()
+    g = torch.Generator().manual_seed(1)
+    for step in range(12):
+        if step == 6:
+            td = td.exclude("plan_index")
+            td["_reset"] = torch.tensor([[True], [False]])
+            td = env.reset(td)
+            assert (env._state["covered_count"][0] == 0).all() and (env._state["covered_count"][1] > 0).any()
+        td["agents", "action"] = torch.randint(0, 5, (2, 3), generator=g)
+        td = env.step(td)["next"]
+        s = env._state
+        state = [s["position_m"], s["covered_count"], s["steps"], s["link_map"], s["plan_index"]]
+        if step == 9:  # a batch from elsewhere: every zone may differ from the last call's
+            state[1] = (torch.rand(2, 1024, generator=g) < 0.5).float()
+        kept = local_views(env.view_tables, *state)
+        fresh = local_views(view_tables(env.walls_m, env.config), *state)
+        assert torch.equal(kept[0], fresh[0]) and torch.equal(kept[1], fresh[1]), step
+
+
 def test_coverage_and_link_channels_match_their_definitions_cell_by_cell():
     env = make_env(k=3, floorplan="paper_hall")
     td = env.reset()
