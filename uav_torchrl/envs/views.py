@@ -111,16 +111,14 @@ def _runs(grid: torch.Tensor, starts: torch.Tensor, length: int) -> torch.Tensor
 MAX_CACHED_GRIDS = 4  # per ViewTables: distinct (scenarios, dtype, device, thread) keys kept
 
 
-def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[torch.Tensor, torch.Tensor, dict]:
+def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     """The two grids local_views gathers from, made once per (nb, dtype, device, thread) and kept.
 
     fine [P + 2 nb, N + 2h, N + 2h]: the P plans' padded wall rasters, then nb planes of other UAVs,
     then nb planes of zones not covered. coarse [P + 4 nb, G + p + 1, p, mx]: the P plans' coarse walls,
     then the 4 zone-mean channels, nb planes each. Every call writes the same parts of the scenario
     planes (and clears the UAV cells it set), so the rest stays as made: the walls and zeros are never
-    copied or filled again. The third item holds "uncovered" [nb, M] bool, the zones the not-covered
-    planes show now (so a call rewrites only the zones that changed), and "zone_cells" [M, (r + 1)^2],
-    the flat offsets in a fine plane of each zone's cells (repeated to a fixed length).
+    copied or filled again.
     """
     key = (nb, dtype, str(dev), threading.get_ident())
     grids = t.grids.get(key)
@@ -132,46 +130,8 @@ def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tup
         fine_walls = t.fine_walls.reshape(pool, side, side).to(dtype)
         fine = torch.cat([fine_walls, fine_walls.new_zeros(2 * nb, *fine_walls.shape[1:])])
         coarse = torch.cat([t.coarse_walls.to(dtype), t.coarse_walls.new_zeros(4 * nb, *t.coarse_walls.shape[1:]).to(dtype)])
-        held = {"uncovered": torch.zeros(nb, t.grid_size**2, dtype=torch.bool, device=dev),
-                "zone_cells": _zone_cells(t).to(dev)}
-        grids = t.grids[key] = (fine.to(dev), coarse.to(dev), held)
+        grids = t.grids[key] = (fine.to(dev), coarse.to(dev))
     return grids
-
-
-def _zone_cells(t: ViewTables) -> torch.Tensor:
-    """[M, (r + 1)^2] long: the flat offsets, in a padded fine plane, of the fine cells in each zone
-    (fine cell f lies in zone min(f // r, G - 1), so the last zone row and column own r + 1 cells)."""
-    g, h = t.grid_size, t.view_size // 2
-    r, width = (t.fine_cells - 1) // g, t.fine_cells + 2 * h
-    cells = []
-    for zy in range(g):
-        rows = list(range(zy * r, zy * r + r)) + ([r * g] if zy == g - 1 else [])
-        for zx in range(g):
-            cols = list(range(zx * r, zx * r + r)) + ([r * g] if zx == g - 1 else [])
-            flat = [(h + y) * width + h + x for y in rows for x in cols]
-            cells.append(flat + flat[:1] * ((r + 1) ** 2 - len(flat)))
-    return torch.tensor(cells, dtype=torch.long)
-
-
-def _write_not_covered(not_covered: torch.Tensor, uncovered: torch.Tensor, held: dict, t: ViewTables) -> None:
-    """Make the not-covered planes [nb, N + 2h, N + 2h] show uncovered [nb, M]: on CPU, where few
-    zones changed since the last call (an env step), only those zones' cells; else every cell."""
-    nb, g, h = uncovered.shape[0], t.grid_size, t.view_size // 2
-    r = (t.fine_cells - 1) // g
-    if not uncovered.is_cuda:  # on CUDA the count would be a sync: always rewrite everything there
-        scenario, zone = (uncovered != held["uncovered"]).nonzero(as_tuple=True)
-        if scenario.numel() * held["zone_cells"].shape[1] * 4 < not_covered.numel():
-            cells = held["zone_cells"][zone] + (scenario * not_covered[0].numel())[:, None]  # [changed, (r + 1)^2]
-            values = uncovered[scenario, zone].to(not_covered.dtype)[:, None].expand(cells.shape)
-            not_covered.view(-1).index_put_((cells.reshape(-1),), values.reshape(-1))
-            held["uncovered"].copy_(uncovered)
-            return
-    wide = uncovered.view(torch.uint8).reshape(nb, g, g, 1).expand(nb, g, g, r).reshape(nb, g, 1, g * r)  # columns r times
-    inside = not_covered[:, h : h + r * g + 1, h : h + r * g + 1]  # the N x N cells of the hall
-    inside[:, : r * g, : r * g].view(nb, g, r, g * r).copy_(wide.expand(nb, g, r, g * r))  # and rows r times
-    inside[:, r * g, : r * g] = inside[:, r * g - 1, : r * g]  # the last cell row and column
-    inside[:, :, r * g] = inside[:, :, r * g - 1]
-    held["uncovered"].copy_(uncovered)
 
 
 def local_views(
@@ -197,7 +157,7 @@ def local_views(
     dev, dtype = position_m.device, covered_count.dtype
     n, pool = t.fine_cells, t.fine_walls.shape[0]
     width = height = n + 2 * h
-    fine, coarse_grid, held = _grids(t, nb, dtype, dev)
+    fine, coarse_grid = _grids(t, nb, dtype, dev)
     plan = plan_index.reshape(nb).long()
     # flat indices into the two grids: int32 (half the traffic of int64) where they stay below 2^31
     idx = torch.int32 if max(fine.numel(), coarse_grid.numel()) < 2**31 else torch.int64
@@ -208,7 +168,12 @@ def local_views(
     cell = torch.round(position_m / t.cell_m).to(idx).clamp(0, n - 1)  # [N, K, 2] (x, y)
     plane = height * width
     r = (n - 1) // g  # fine cells per zone; fine cell f lies in zone min(f // r, G - 1)
-    _write_not_covered(fine[pool + nb :], uncovered, held, t)
+    not_covered = fine[pool + nb :]
+    wide = uncovered.view(torch.uint8).reshape(nb, g, g, 1).expand(nb, g, g, r).reshape(nb, g, 1, g * r)  # columns r times
+    inside = not_covered[:, h : h + r * g + 1, h : h + r * g + 1]  # the N x N cells of the hall
+    inside[:, : r * g, : r * g].view(nb, g, r, g * r).copy_(wide.expand(nb, g, r, g * r))  # and rows r times
+    inside[:, r * g, : r * g] = inside[:, r * g - 1, : r * g]  # the last cell row and column
+    inside[:, :, r * g] = inside[:, :, r * g - 1]
     corner = (cell[..., 1] * width + cell[..., 0])[..., None, None]  # [N, K, 1, 1]: the window's first cell
     own = ((pool + b) * height + h) * width + h + corner[..., 0, 0]  # [N, K]: the UAV's cell, other-UAVs planes
     flat, own = fine.view(-1), own.reshape(-1).long()
