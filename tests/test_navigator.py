@@ -464,11 +464,13 @@ def test_plan_curriculum_and_shaping_on_a_pool():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="measured: the navigator stays below Lloyd on env=small at these budgets "
-                   "(0.134 +- 0.016 vs 0.191 +- 0.002, docs/training.md); issue 14 is open", strict=False)
+@pytest.mark.xfail(reason="measured: the navigator stays below Lloyd on env=small within 10 minutes "
+                   "(384,000 frames in 507 s: 0.187 vs 0.192 on these seeds, docs/training.md); issue 14 is open",
+                   strict=False)
 def test_navigator_beats_lloyd_on_a_small_hall(tmp_path):
     """The learning check of the navigator (``make test-slow``, at most 10 minutes of training on
-    2 cores): K = 8 in the small open hall (env=small), shipped navigator machinery; the greedy
+    2 cores): K = 8 in the small open hall (env=small), shipped navigator machinery and selection
+    (384,000 frames, about 8.5 minutes alone; the best of 7 validation evaluations); the kept greedy
     policy's coverage on 5 held-out seeds exceeds Lloyd's on the same seeds."""
     import os
     import time
@@ -483,8 +485,8 @@ def test_navigator_beats_lloyd_on_a_small_hall(tmp_path):
 
     register_configs()
     configs = os.path.join(os.path.dirname(__file__), "..", "configs")
-    overrides = ["model=navigator", "env=small", "logger=none", "collector.total_frames=40960",
-                 "collector.learning_starts=2048", "eval.every_frames=100000000", "eval.final_episodes=1"]
+    overrides = ["model=navigator", "env=small", "logger=none", "collector.total_frames=384000",
+                 "collector.learning_starts=2048", "eval.every_frames=51200", "eval.final_episodes=1"]
     with initialize_config_dir(config_dir=os.path.abspath(configs), version_base="1.3"):
         cfg = compose("dqn_train", overrides=overrides)
     start = time.perf_counter()
@@ -493,7 +495,7 @@ def test_navigator_beats_lloyd_on_a_small_hall(tmp_path):
     config = make_env_config(cfg.env)
     seeds = [100000 + i for i in range(5)]
     env = UAVNavigationEnv(config, num_envs=1, seed=seeds[0])
-    nav = evaluate_policy(load_policy(str(tmp_path / "checkpoint.pt"), env), config, seeds)
+    nav = evaluate_policy(load_policy(str(tmp_path / "best_policy.pt"), env), config, seeds)
     lloyd = evaluate_policy(make_baseline("lloyd", env), config, seeds)
     assert nav["mean"]["coverage_score"] > lloyd["mean"]["coverage_score"]
     assert nav["mean"]["crash_rate"] <= 0.01
