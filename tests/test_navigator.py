@@ -470,7 +470,7 @@ def test_plan_curriculum_and_shaping_on_a_pool():
 def test_navigator_beats_lloyd_on_a_small_hall(tmp_path):
     """The learning check of the navigator (``make test-slow``, at most 10 minutes of training on
     2 cores): K = 8 in the small open hall (env=small), shipped navigator machinery and selection
-    (384,000 frames, about 8.5 minutes alone; the best of 7 validation evaluations); the kept greedy
+    (384,000 frames, about 8.5 minutes alone; the best of 8 validation evaluations); the kept greedy
     policy's coverage on 5 held-out seeds exceeds Lloyd's on the same seeds."""
     import os
     import time
