@@ -97,10 +97,10 @@ def test_other_uavs_channel_hand_case():
 
 
 def test_kept_grids_give_the_views_of_fresh_ones_through_steps_resets_and_replays():
-    """local_views rewrites only the not-covered zones that changed since its last call on the same
-    grids: through env steps, a partial reset (every zone of scenario 0 uncovered again) and a
-    replay-like batch of unrelated states, its views equal those of tables made fresh for each call
-    (which lay every zone out; that path is checked cell by cell below)."""
+    """local_views keeps its grids between calls (only the parts a call writes change): through env
+    steps, a partial reset (every zone of scenario 0 uncovered again) and a replay-like batch of
+    unrelated states, its views equal those of tables made fresh for each call (whose views are
+    checked cell by cell below)."""
     from uav_torchrl.envs.views import local_views, view_tables
 
     env = make_env(k=3, floorplan="paper_hall")
