@@ -285,6 +285,76 @@ def test_frontier_distance_by_hand():
     assert torch.equal(d, torch.tensor([[6.0, 1.0], [0.0, 0.0]]))
 
 
+def test_frontier_compass_by_hand():
+    """4 x 4 open grid, only zone 15 (row 3, col 3) uncovered: from zone 0 the zones east and north
+    are one move nearer (1), west and south lie outside the hall (0), distance 6 / 8; from zone 5
+    (row 1, col 1) east and north are nearer, west and south farther. Nothing uncovered: every open
+    neighbour is as near (0.5) and the distance is 0."""
+    from uav_torchrl.world.geodesic import frontier_compass, zone_distances
+
+    table = zone_distances(torch.zeros(0, 4), 100.0, 4)
+    uncovered = torch.zeros(2, 16, dtype=torch.bool)
+    uncovered[0, 15] = True
+    c = frontier_compass(torch.tensor([[0, 5], [0, 5]]), uncovered, table, 4)
+    assert torch.equal(c[0, 0], torch.tensor([1.0, 1.0, 0.0, 0.0, 0.75]))
+    assert torch.equal(c[0, 1], torch.tensor([1.0, 1.0, 0.0, 0.0, 0.5]))
+    assert torch.equal(c[1, 0], torch.tensor([0.5, 0.5, 0.0, 0.0, 0.0]))
+    assert torch.equal(c[1, 1], torch.tensor([0.5, 0.5, 0.5, 0.5, 0.0]))
+
+
+def test_frontier_compass_goes_around_a_wall():
+    """The wall of test_geodesic_distance_around_a_wall (x = 250 m, gap at the bottom): from zone
+    (row 31, col 15) to the only uncovered zone, its east neighbour across the wall, 57 moves. East
+    is blocked (0, though that zone is the target), south is one move nearer (1), west farther (0),
+    north outside (0). In a pool the same zones on the open plan (plan_index 0) point east."""
+    from uav_torchrl.world.geodesic import frontier_compass, zone_distances
+
+    g = 32
+    wall = zone_distances(torch.tensor([[250.0, 62.5, 250.0, 500.0]]), 500.0, g)
+    uncovered = torch.zeros(2, g * g, dtype=torch.bool)
+    uncovered[:, 31 * g + 16] = True
+    zone = torch.tensor([[31 * g + 15], [31 * g + 15]])
+    c = frontier_compass(zone[:1], uncovered[:1], wall, g)
+    assert torch.equal(c[0, 0], torch.tensor([0.0, 0.0, 0.0, 1.0, 57 / 64]))
+    pool = torch.stack([zone_distances(torch.zeros(0, 4), 500.0, g), wall])
+    c = frontier_compass(zone, uncovered, pool, g, torch.tensor([0, 1]))
+    assert torch.equal(c[0, 0], torch.tensor([1.0, 0.0, 0.0, 0.0, 1 / 64]))
+    assert torch.equal(c[1, 0], torch.tensor([0.0, 0.0, 0.0, 1.0, 57 / 64]))
+
+
+@pytest.mark.parametrize("floorplan", ["paper_hall", "generated"])
+def test_compass_observation(floorplan):
+    """env.compass=true: ("agents", "observation") has 10 scalars (specced, check_env_specs). At the
+    reset nothing is covered, so every open neighbour is as near (0.5), across a wall 0, and the
+    distance 0. After 40 steps each UAV's distance feature is the brute-force minimum of its BFS
+    distances to the never-covered zones / (2 G)."""
+    from torchrl.envs.utils import check_env_specs
+
+    from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
+    from uav_torchrl.world import zone_of
+
+    config = UAVEnvConfig.paper(num_uavs=4, num_antennas=8, observation="local", compass=True,
+                                floorplan=floorplan, plan_pool_size=2, start="random")
+    env = UAVNavigationEnv(config, num_envs=3, seed=0)
+    check_env_specs(env)
+    td = env.reset()
+    obs = td["agents", "observation"]
+    assert obs.shape == (3, 4, 10)
+    assert set(obs[..., 5:9].unique().tolist()) <= {0.0, 0.5}
+    assert torch.all(obs[..., 9] == 0)
+    td = env.rollout(40, break_when_any_done=False)["next"][:, -1]
+    g = config.grid_size
+    col, row = zone_of(td["agents", "position_m"], config.zone_m, g)
+    zone = row * g + col
+    table = env.zone_table if env.zone_table.dim() == 3 else env.zone_table[None].expand(3, -1, -1)
+    plan = td["plan_index"] if floorplan == "generated" else torch.zeros(3, dtype=torch.long)
+    for b in range(3):
+        never = (td["covered_count"][b] == 0).nonzero()[:, 0]
+        for k in range(4):
+            d = table[plan[b], zone[b, k], never].int().min().item()
+            assert td["agents", "observation"][b, k, 9].item() == pytest.approx(min(d / (2 * g), 1.0))
+
+
 @pytest.mark.parametrize("fraction", [0.0, 0.5, 1.0])
 def test_start_curriculum_mixes_random_and_above_bs_starts(fraction):
     """StartCurriculum(f): a share f of the scenarios start away from the BSs (the paper's take-off

@@ -32,25 +32,12 @@ from torchrl.data import Unbounded
 from torchrl.envs import Transform
 
 from uav_torchrl.world import zone_of
-from uav_torchrl.world.geodesic import UNREACHABLE, zone_distances
+from uav_torchrl.world.geodesic import frontier_distance, zone_distances
 
 __all__ = ["MoveCost", "PotentialShaping", "StartCurriculum", "TimeLimitTerminal", "frontier_distance", "mix_plan_pool"]
 
 POTENTIAL_KEY = ("agents", "potential")
 SHAPING_TARGETS = ("never_covered", "uncovered_now")
-
-
-def frontier_distance(
-    zone: torch.Tensor, uncovered: torch.Tensor, table: torch.Tensor, plan_index: torch.Tensor | None = None
-) -> torch.Tensor:
-    """Zone moves from each UAV's zone to the nearest uncovered zone, [B, K] float.
-
-    zone [B, K] long, uncovered [B, M] bool, table [M, M] int16, or [P, M, M] for a pool of plans
-    with plan_index [B] long. 0 where no zone is uncovered (or none is reachable).
-    """
-    rows = table[zone] if table.dim() == 2 else table[plan_index.reshape(-1, 1), zone]
-    d = torch.where(uncovered[:, None, :], rows.to(torch.int32), UNREACHABLE).amin(-1)
-    return torch.where(d >= UNREACHABLE, 0, d).float()
 
 
 class PotentialShaping(Transform):

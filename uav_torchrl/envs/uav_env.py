@@ -21,6 +21,7 @@ from uav_torchrl.envs.config import HISTORY_SLOTS, UAVEnvConfig
 from uav_torchrl.envs.views import COARSE_CHANNELS, FINE_CHANNELS, local_views, scale_sinr, update_link_map, view_tables
 from uav_torchrl.world.floorplan import point_segment_distance_m
 from uav_torchrl.world.generate import GENERATED, PlanPool, plan_pool
+from uav_torchrl.world.geodesic import COMPASS_FEATURES, frontier_compass, zone_distances
 from uav_torchrl.world import (
     action_directions,
     clip_move,
@@ -39,15 +40,22 @@ from uav_torchrl.world import (
 )
 
 AGENT_FEATURES = 4  # per-UAV inputs: x / area, y / area, scaled RSS, link ok
-LOCAL_FEATURES = 5  # observation="local": x / area, y / area, t / T, scaled SINR, link ok
+LOCAL_FEATURES = 5  # observation="local": x / area, y / area, t / T, scaled SINR, link ok (+ the compass)
+
+
+def agent_features(config: UAVEnvConfig) -> int:
+    """Per-UAV scalars in ("agents", "observation"): 4; observation="local" 5, 10 with the compass."""
+    if config.observation != "local":
+        return AGENT_FEATURES
+    return LOCAL_FEATURES + (COMPASS_FEATURES if config.compass else 0)
 
 
 def state_size(config: UAVEnvConfig) -> int:
     """Length of the global "state": the JSAC state's 2 * num_zones + 3K ("jsac"), else the per-UAV
-    features of every UAV (4K, or 5K with observation="local")."""
+    features of every UAV (agent_features(config) * K)."""
     if config.state == "jsac":
         return ec3.jsac_state_size(config.num_zones, config.num_uavs)
-    return (LOCAL_FEATURES if config.observation == "local" else AGENT_FEATURES) * config.num_uavs
+    return agent_features(config) * config.num_uavs
 
 
 def base_stations(config: UAVEnvConfig, device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
@@ -112,6 +120,9 @@ class UAVNavigationEnv(EnvBase):
         self.view_tables = None  # for generated plans: the pool's, built by set_plan_pool
         if c.observation == "local" and not self.generated:
             self.view_tables = view_tables(floorplan.walls_m, c).to(dev)
+        self.zone_table = None  # compass: geodesic zone distances [M, M] ([P, M, M] for a pool)
+        if c.compass and not self.generated:
+            self.zone_table = zone_distances(floorplan.walls_m, c.area_m, c.grid_size).to(dev)
         self.bs_xy_m, self.broadside_rad = base_stations(c, dev)
         self.noise_w = physics.noise_power_w(c.bandwidth_hz, c.noise_figure_db)
         self.sinr_threshold = 10.0 ** (c.sinr_threshold_db / 10.0)
@@ -138,7 +149,7 @@ class UAVNavigationEnv(EnvBase):
         obs_shape = (B, HISTORY_SLOTS, h, h)
         unit = lambda *shape: Bounded(0.0, 1.0, shape=shape, device=dev)  # noqa: E731
         flag = lambda *shape: Categorical(2, shape=shape, dtype=torch.bool, device=dev)  # noqa: E731
-        features = LOCAL_FEATURES if c.observation == "local" else AGENT_FEATURES
+        features = agent_features(c)
         self.observation_spec = Composite(
             observation=unit(*obs_shape),
             state=unit(B, state_size(c)),
@@ -231,6 +242,9 @@ class UAVNavigationEnv(EnvBase):
         self._pool_walls = torch.cat([self.pool.walls_m, nan_row], 1)  # [P, W + 1, 4]: index W is padding
         if c.observation == "local":  # views of every plan (a RebuildViews built before this keeps the old ones)
             self.view_tables = view_tables(self.pool.walls_m, c).to(self.device)
+        if c.compass:
+            self.zone_table = torch.stack(
+                [zone_distances(w, c.area_m, c.grid_size) for w in self.pool.walls_m.cpu()]).to(self.device)
         self._set_plans(torch.zeros(self.num_envs, dtype=torch.long, device=self.device))
 
     def _walls_near(self, position_m: torch.Tensor) -> torch.Tensor:
@@ -360,6 +374,13 @@ class UAVNavigationEnv(EnvBase):
             time = (self._state["steps"] / c.episode_steps)[:, None].expand(B, K)
             sinr = scale_sinr(10.0 * torch.log10(link["sinr"]))
             agent_obs = torch.stack([position_m[..., 0] / c.area_m, position_m[..., 1] / c.area_m, time, sinr, link_ok], -1)
+            if c.compass:
+                col, row = zone_of(position_m, c.zone_m, c.grid_size)
+                compass = frontier_compass(
+                    row * c.grid_size + col, self._state["covered_count"] == 0, self.zone_table, c.grid_size,
+                    self.plan_index,
+                )
+                agent_obs = torch.cat([agent_obs, compass], -1)
             return None, agent_obs, agent_obs.transpose(1, 2).reshape(B, -1)
         agent_obs = torch.stack(
             [position_m[..., 0] / c.area_m, position_m[..., 1] / c.area_m, rss_scaled, link_ok], dim=-1
