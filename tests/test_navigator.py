@@ -400,6 +400,10 @@ def test_one_checkpoint_loads_for_other_num_uavs_and_floorplans(tmp_path):
         assert torch.allclose(td["agents", "action_value"][mask], expect[mask], atol=1e-6)
         legal = torch.gather(a["action_mask"], -1, td["agents", "action"][..., None])
         assert legal.all()
+    # a checkpoint trained without the compass, in an env with it: refused, naming the option
+    compass_env = UAVNavigationEnv(train_cfg.replace(compass=True), num_envs=1, seed=1)
+    with pytest.raises(ValueError, match="env.compass=false"):
+        load_policy(path, compass_env)
 
 
 def test_potential_shaping_telescopes():
