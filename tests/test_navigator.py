@@ -346,7 +346,8 @@ def test_compass_observation(floorplan):
     g = config.grid_size
     col, row = zone_of(td["agents", "position_m"], config.zone_m, g)
     zone = row * g + col
-    table = env.zone_table if env.zone_table.dim() == 3 else env.zone_table[None].expand(3, -1, -1)
+    table = env.zone_distance_table()
+    table = table if table.dim() == 3 else table[None].expand(3, -1, -1)
     plan = td["plan_index"] if floorplan == "generated" else torch.zeros(3, dtype=torch.long)
     for b in range(3):
         never = (td["covered_count"][b] == 0).nonzero()[:, 0]

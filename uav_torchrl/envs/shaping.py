@@ -32,7 +32,7 @@ from torchrl.data import Unbounded
 from torchrl.envs import Transform
 
 from uav_torchrl.world import zone_of
-from uav_torchrl.world.geodesic import frontier_distance, zone_distances
+from uav_torchrl.world.geodesic import frontier_distance
 
 __all__ = ["MoveCost", "PotentialShaping", "StartCurriculum", "TimeLimitTerminal", "frontier_distance", "mix_plan_pool"]
 
@@ -53,27 +53,14 @@ class PotentialShaping(Transform):
         if target not in SHAPING_TARGETS:
             raise ValueError(f"shaping.target={target!r}: must be one of {SHAPING_TARGETS}")
         self.gamma, self.weight, self.target = float(gamma), float(weight), target
-        self._table: torch.Tensor | None = None
-        self._key: int | None = None
 
     def _base(self):
         env = self.parent
         return getattr(env, "base_env", env)
 
     def table(self) -> torch.Tensor:
-        """[M, M] for a fixed plan; [P, M, M] for the env's pool of generated plans (rebuilt if the pool changes)."""
-        base = self._base()
-        pool = getattr(base, "pool", None)
-        key = id(pool)
-        if self._table is None or self._key != key:
-            c = base.config
-            if pool is None:
-                self._table = zone_distances(base.walls_m, c.area_m, c.grid_size).to(base.device)
-            else:
-                self._table = torch.stack(
-                    [zone_distances(w, c.area_m, c.grid_size) for w in pool.walls_m.cpu()]).to(base.device)
-            self._key = key
-        return self._table
+        """The env's geodesic zone distances: [M, M] for a fixed plan, [P, M, M] for a pool."""
+        return self._base().zone_distance_table()
 
     def potential(self, td: TensorDictBase, previous: TensorDictBase | None = None) -> torch.Tensor:
         """Phi [B, K, 1] of the state in td; target "uncovered_now" compares its F_m with ``previous``'s

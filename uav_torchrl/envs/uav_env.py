@@ -120,9 +120,7 @@ class UAVNavigationEnv(EnvBase):
         self.view_tables = None  # for generated plans: the pool's, built by set_plan_pool
         if c.observation == "local" and not self.generated:
             self.view_tables = view_tables(floorplan.walls_m, c).to(dev)
-        self.zone_table = None  # compass: geodesic zone distances [M, M] ([P, M, M] for a pool)
-        if c.compass and not self.generated:
-            self.zone_table = zone_distances(floorplan.walls_m, c.area_m, c.grid_size).to(dev)
+        self._zone_table = None  # zone_distance_table(), built on first use (compass, shaping)
         self.bs_xy_m, self.broadside_rad = base_stations(c, dev)
         self.noise_w = physics.noise_power_w(c.bandwidth_hz, c.noise_figure_db)
         self.sinr_threshold = 10.0 ** (c.sinr_threshold_db / 10.0)
@@ -242,10 +240,20 @@ class UAVNavigationEnv(EnvBase):
         self._pool_walls = torch.cat([self.pool.walls_m, nan_row], 1)  # [P, W + 1, 4]: index W is padding
         if c.observation == "local":  # views of every plan (a RebuildViews built before this keeps the old ones)
             self.view_tables = view_tables(self.pool.walls_m, c).to(self.device)
-        if c.compass:
-            self.zone_table = torch.stack(
-                [zone_distances(w, c.area_m, c.grid_size) for w in self.pool.walls_m.cpu()]).to(self.device)
+        self._zone_table = None  # the new pool's distances are built on first use
         self._set_plans(torch.zeros(self.num_envs, dtype=torch.long, device=self.device))
+
+    def zone_distance_table(self) -> torch.Tensor:
+        """Geodesic zone distances (``world.geodesic.zone_distances``) of the env's walls, int16: [M, M]
+        for a fixed plan, [P, M, M] for a pool of generated plans; built once per plan or pool."""
+        if self._zone_table is None:
+            c = self.config
+            if self.pool is None:
+                table = zone_distances(self.walls_m, c.area_m, c.grid_size)
+            else:
+                table = torch.stack([zone_distances(w, c.area_m, c.grid_size) for w in self.pool.walls_m.cpu()])
+            self._zone_table = table.to(self.device)
+        return self._zone_table
 
     def _walls_near(self, position_m: torch.Tensor) -> torch.Tensor:
         """Generated plans: the walls near each UAV's zone, [B * K, Wn, 4] (NaN-padded), for moves of
@@ -377,7 +385,7 @@ class UAVNavigationEnv(EnvBase):
             if c.compass:
                 col, row = zone_of(position_m, c.zone_m, c.grid_size)
                 compass = frontier_compass(
-                    row * c.grid_size + col, self._state["covered_count"] == 0, self.zone_table, c.grid_size,
+                    row * c.grid_size + col, self._state["covered_count"] == 0, self.zone_distance_table(), c.grid_size,
                     self.plan_index,
                 )
                 agent_obs = torch.cat([agent_obs, compass], -1)
