@@ -356,6 +356,30 @@ def test_compass_observation(floorplan):
             assert td["agents", "observation"][b, k, 9].item() == pytest.approx(min(d / (2 * g), 1.0))
 
 
+def test_role_observation():
+    """env.role=true: a 6th scalar per UAV (specced), uniform in [0, 1): constant through an
+    episode, redrawn at a reset, and drawn after the start positions, which stay those of the env
+    without it. Over 4 x 64 UAVs its mean lies within 4 sigmas of 1/2 (sigma = (1/12 / 256)^0.5)."""
+    from torchrl.envs.utils import check_env_specs
+
+    from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
+
+    config = UAVEnvConfig.paper(num_uavs=64, num_antennas=8, observation="local", role=True)
+    check_env_specs(UAVNavigationEnv(config, num_envs=2, seed=1))
+    env = UAVNavigationEnv(config, num_envs=4, seed=0)
+    td = env.reset()
+    role = td["agents", "observation"][..., 5]
+    assert td["agents", "observation"].shape == (4, 64, 6)
+    assert role.min() >= 0 and role.max() < 1 and abs(role.mean().item() - 0.5) < 4 * (1 / 12 / 256) ** 0.5
+    plain = UAVNavigationEnv(config.replace(role=False), num_envs=4, seed=0).reset()
+    assert torch.equal(plain["agents", "position_m"], td["agents", "position_m"])
+    assert torch.equal(plain["agents", "observation"], td["agents", "observation"][..., :5])
+    roll = env.rollout(20, break_when_any_done=False, tensordict=td, auto_reset=False)
+    assert torch.equal(roll["next", "agents", "observation"][..., 5], role[:, None].expand(4, 20, 64))
+    again = env.reset()["agents", "observation"][..., 5]
+    assert not torch.isclose(again, role).any()
+
+
 @pytest.mark.parametrize("fraction", [0.0, 0.5, 1.0])
 def test_start_curriculum_mixes_random_and_above_bs_starts(fraction):
     """StartCurriculum(f): a share f of the scenarios start away from the BSs (the paper's take-off
@@ -405,6 +429,8 @@ def test_one_checkpoint_loads_for_other_num_uavs_and_floorplans(tmp_path):
     compass_env = UAVNavigationEnv(train_cfg.replace(compass=True), num_envs=1, seed=1)
     with pytest.raises(ValueError, match="env.compass=false"):
         load_policy(path, compass_env)
+    with pytest.raises(ValueError, match="env.role=false"):
+        load_policy(path, UAVNavigationEnv(train_cfg.replace(role=True), num_envs=1, seed=1))
 
 
 def test_potential_shaping_telescopes():

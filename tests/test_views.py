@@ -218,6 +218,7 @@ def test_bad_view_config_raises():
         ({"view_cell_m": 5.0}, "view_cell_m=5.0"), ({"coarse_cell_m": 31.25}, "coarse_cell_m=31.25"),
         ({"observation": "ego"}, "observation='ego'"), ({"compass": 1}, "compass=1"),
         ({"compass": True, "observation": "map"}, "needs observation='local'"),
+        ({"role": "yes"}, "role='yes'"), ({"role": True, "observation": "rss"}, "needs observation='local'"),
     ):
         with pytest.raises(ValueError, match=re_escape(needle)):
             make_env(**overrides)

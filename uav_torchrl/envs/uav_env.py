@@ -40,14 +40,15 @@ from uav_torchrl.world import (
 )
 
 AGENT_FEATURES = 4  # per-UAV inputs: x / area, y / area, scaled RSS, link ok
-LOCAL_FEATURES = 5  # observation="local": x / area, y / area, t / T, scaled SINR, link ok (+ the compass)
+LOCAL_FEATURES = 5  # observation="local": x / area, y / area, t / T, scaled SINR, link ok (+ compass, role)
 
 
 def agent_features(config: UAVEnvConfig) -> int:
-    """Per-UAV scalars in ("agents", "observation"): 4; observation="local" 5, 10 with the compass."""
+    """Per-UAV scalars in ("agents", "observation"): 4; observation="local" 5, + 5 with the compass,
+    + 1 with the role."""
     if config.observation != "local":
         return AGENT_FEATURES
-    return LOCAL_FEATURES + (COMPASS_FEATURES if config.compass else 0)
+    return LOCAL_FEATURES + (COMPASS_FEATURES if config.compass else 0) + int(config.role)
 
 
 def state_size(config: UAVEnvConfig) -> int:
@@ -389,6 +390,8 @@ class UAVNavigationEnv(EnvBase):
                     self.plan_index,
                 )
                 agent_obs = torch.cat([agent_obs, compass], -1)
+            if c.role:
+                agent_obs = torch.cat([agent_obs, self._state["role"][..., None]], -1)
             return None, agent_obs, agent_obs.transpose(1, 2).reshape(B, -1)
         agent_obs = torch.stack(
             [position_m[..., 0] / c.area_m, position_m[..., 1] / c.area_m, rss_scaled, link_ok], dim=-1
@@ -496,6 +499,8 @@ class UAVNavigationEnv(EnvBase):
         if c.observation == "local":
             fresh["plan_index"] = self.plan_index.clone() if self.generated else torch.zeros(B, dtype=torch.long, device=dev)
             fresh["link_map"] = self._link_map(torch.zeros(B, c.num_zones, device=dev), position_m, link)
+        if c.role:  # drawn after the start positions, so the role leaves them as they were
+            fresh["role"] = torch.rand(B, K, generator=self._generator, device=dev)
         previous, self._state = self._state, fresh
         covered = torch.zeros(B, c.num_zones, dtype=torch.bool, device=dev)
         out = self._slot_outputs(position_m, link, covered, torch.zeros(B, K, dtype=torch.bool, device=dev), None)

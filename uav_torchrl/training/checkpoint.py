@@ -73,12 +73,13 @@ def load_policy(checkpoint_path: str, env) -> TensorDictModule:
     if model_name(model_cfg) == "navigator":
         # the shared per-UAV network: any num_uavs, any floor plan; the inputs' shapes must agree
         check_compatible(ckpt["env_config"], config, checkpoint_path, NAVIGATOR_FIELDS)
-        compass = bool(ckpt["env_config"].get("compass", False))
-        if compass != config.compass:
-            raise ValueError(
-                f"checkpoint {checkpoint_path!r} was trained with compass={compass}; evaluate it with "
-                f"env.compass={str(compass).lower()} (the env has compass={config.compass})"
-            )
+        for option in ("compass", "role"):  # the optional scalars must match (their count alone may not)
+            trained = bool(ckpt["env_config"].get(option, False))
+            if trained != getattr(config, option):
+                raise ValueError(
+                    f"checkpoint {checkpoint_path!r} was trained with {option}={trained}; evaluate it with "
+                    f"env.{option}={str(trained).lower()} (the env has {option}={getattr(config, option)})"
+                )
         now = navigator_shapes(base.observation_spec)
         diff = [f"{k}: checkpoint {model_cfg[k]!r} vs env {now[k]!r}" for k in now if list_or(model_cfg[k]) != list_or(now[k])]
         if diff:
