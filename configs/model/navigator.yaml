@@ -49,7 +49,7 @@ curriculum:
   random_start_fraction: 0.5 # half the training resets take off anywhere, half above the BSs
 
 eval:                        # validation: periodic greedy evaluations on seeds of their own (400000 + i) ...
-  every_frames: 6400         # 24 candidates; measured against 6 of 4 seeds (docs/training.md): 0.341 against 0.336 over 3 seeds
+  every_frames: 6400         # 24 candidates (6 on 4 seeds before; docs/training.md): the same mean over 9 seeds (0.341), a narrower spread
   num_seeds: 8
   seed_offset: 400000
   keep_best: true            # ... select the policy of the best one (best_policy.pt; the coverage peaks, then falls)
