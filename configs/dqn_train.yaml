@@ -53,7 +53,9 @@ eval:
   final_seed_offset: 200000
   env: {}                # UAVEnvConfig overrides of the evaluation env (default: the training env)
   keep_best: false       # true: the final evaluation (and best_policy.pt) use the weights of the best periodic evaluation
-  weights: online        # target: evaluate (and keep) the soft-updated target network's weights (a Polyak average)
+  weights: online        # target: evaluate (and keep) the soft-updated target network's weights (a Polyak average);
+                         # swa: the equal-weight mean of the online weights after every batch from ...
+  swa_start_fraction: 0.3333  # ... this fraction of collector.total_frames on (before it: the online weights)
 
 checkpoint:
   every_frames: 50000

@@ -14,11 +14,12 @@ import logging
 import os
 import signal
 import time
-from contextlib import ExitStack, nullcontext
+from contextlib import ExitStack, contextmanager, nullcontext
 from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
+from torch.optim.swa_utils import AveragedModel
 from torchrl._utils import timeit
 from torchrl.objectives import SoftUpdate
 from tqdm import tqdm
@@ -73,8 +74,11 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"unknown logger {cfg.logger.backend!r}; available: ['wandb', 'csv', 'none']")
     if cfg.optim.name not in ("adam", "sgd"):
         raise ValueError(f"unknown optimizer {cfg.optim.name!r}; available: ['adam', 'sgd']")
-    if cfg.eval.get("weights", "online") not in ("online", "target"):
-        raise ValueError(f"eval.weights={cfg.eval.get('weights')!r}: allowed values are online, target")
+    if cfg.eval.get("weights", "online") not in ("online", "target", "swa"):
+        raise ValueError(f"eval.weights={cfg.eval.get('weights')!r}: allowed values are online, target, swa")
+    swa_start = cfg.eval.get("swa_start_fraction", 1 / 3)
+    if not (isinstance(swa_start, (int, float)) and not isinstance(swa_start, bool) and 0 <= swa_start < 1):
+        raise ValueError(f"eval.swa_start_fraction={swa_start!r}: must be a number in [0, 1)")
     lr_end = cfg.optim.get("lr_end")
     if lr_end is not None and not (isinstance(lr_end, (int, float)) and 0 <= lr_end):
         raise ValueError(f"optim.lr_end={lr_end!r}: must be null (constant learning rate) or a number >= 0")
@@ -362,6 +366,12 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     keep_best = bool(cfg.eval.get("keep_best", False))
     eval_weights = cfg.eval.get("weights", "online")
     best = resume.get("best") if resume else None
+    # eval.weights=swa: the equal-weight mean of the online weights after each batch from
+    # eval.swa_start_fraction of the run on (torch.optim.swa_utils.AveragedModel)
+    swa = AveragedModel(qnet) if eval_weights == "swa" else None
+    swa_start_frames = float(cfg.eval.get("swa_start_fraction", 1 / 3)) * total_frames
+    if swa is not None and resume is not None and resume.get("swa") is not None:
+        swa.load_state_dict(resume["swa"])
 
     logger = B.make_logger(
         cfg.logger.backend, run_dir, cfg.logger.exp_name, mode=cfg.logger.get("mode", "offline"),
@@ -401,6 +411,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                     "buffer_file": buffer_file,
                     "history": history,
                     "best": best,
+                    "swa": swa.state_dict() if swa is not None else None,
                 },
                 os.path.join(run_dir, "checkpoint.pt"),
             )
@@ -445,6 +456,9 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                     updates += 1
                     losses.append(loss_value)
 
+            if swa is not None and losses and frames >= swa_start_frames:
+                swa.update_parameters(qnet)
+
             # ---- schedules: epsilon per frame, beta linearly in frames
             egreedy.step(n)
             rb.sampler.beta = beta_init + (beta_end - beta_init) * min(1.0, frames / total_frames)
@@ -478,9 +492,9 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                 elapsed = time.perf_counter() - start
                 metrics["train/frames_per_s"] = (frames - (resume["frames"] if resume else 0)) / max(elapsed, 1e-9)
                 if frames >= next_eval or frames >= total_frames:
-                    with evaluated_weights(loss, actor, eval_weights):  # eval.weights=target: the target network's
+                    with evaluated_weights(loss, actor, eval_weights, qnet, swa):  # target / swa: those weights
                         periodic_evaluation(actor, eval_config, eval_seeds, device, frames, metrics, history)
-                        if keep_best or eval_weights == "target":  # the best one, or the latest one
+                        if keep_best or eval_weights != "online":  # the best one, or the latest one
                             best = track_best(best if keep_best else None, frames, metrics["eval/coverage_score"],
                                               qnet.state_dict())
                     next_eval += cfg.eval.every_frames
@@ -520,7 +534,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     # ---- final greedy evaluation on held-out seeds (the paper's test examples), of the kept policy
     run_info = {"frames": frames, "updates": updates, "train_time_s": train_time_s, "loss": loss_name,
                 "buffer_bytes_per_frame": buffer_bytes_per_frame(rb)}
-    if best is not None:  # eval.keep_best or eval.weights=target: the evaluated weights are the run's policy
+    if best is not None:  # eval.keep_best or eval.weights=target / swa: the evaluated weights are the run's policy
         run_info["selected"] = {**select_best(best, qnet, record, "model", run_dir), "weights": eval_weights}
     return finish_run(
         actor, eval_config, cfg, device, run_dir, logger, history,
@@ -561,13 +575,27 @@ def periodic_evaluation(actor, env_config, eval_seeds, device, frames, metrics, 
 BEST_FILE = "best_policy.pt"
 
 
-def evaluated_weights(loss, actor, weights: str):
-    """The weights a greedy evaluation uses: the online network's ("online": as they are) or, for
-    "target", the soft-updated target network's (a Polyak average of the online weights over the
-    last ~1 / tau updates), swapped into ``actor`` for the duration of the ``with`` block."""
-    if weights == "online":
-        return nullcontext()
-    return loss.target_value_network_params.to_module(actor)
+def evaluated_weights(loss, actor, weights: str, qnet=None, swa=None):
+    """The weights a greedy evaluation uses: the online network's ("online": as they are), for
+    "target" the soft-updated target network's (a Polyak average of the online weights over the
+    last ~1 / tau updates), for "swa" the equal-weight mean in ``swa`` (an ``AveragedModel`` of
+    ``qnet``; the online weights until it holds one), swapped in for the ``with`` block."""
+    if weights == "target":
+        return loss.target_value_network_params.to_module(actor)
+    if weights == "swa" and swa is not None and int(swa.n_averaged) > 0:
+        return swapped_state(qnet, swa.module.state_dict())
+    return nullcontext()
+
+
+@contextmanager
+def swapped_state(module: torch.nn.Module, state: dict):
+    """``module`` holds ``state`` inside the ``with`` block and its own weights again after it."""
+    own = {k: v.detach().clone() for k, v in module.state_dict().items()}
+    module.load_state_dict(state)
+    try:
+        yield
+    finally:
+        module.load_state_dict(own)
 
 
 def track_best(best: dict | None, frames: int, score: float, weights: dict) -> dict:
