@@ -40,6 +40,12 @@ curriculum:
   fixed_plans: [paper_hall]    # env.floorplan=generated: plans mixed into the training pool ...
   fixed_plan_share: 0.0        # ... as this share of it (e.g. 0.25: a quarter of the resets fly them)
 
+demo:                    # learning from a planner's flights (training/demonstrations.py, DQfD)
+  policy: null           # a baseline name (e.g. evolutionary): the first scenario_share of the training scenarios fly it
+  scenario_share: 0.25   # ... their frames go to the replay buffer flagged "demo"
+  margin: 0.8            # DQfD's large margin (Q units): the planner's move must beat every other legal move by this
+  weight: 1.0            # the margin term's weight beside the TD loss (train/loss logs their sum)
+
 exploration:             # epsilon-greedy, independently per UAV
   eps_init: 1.0
   eps_end: 0.05

@@ -27,6 +27,7 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 
 from uav_torchrl.objectives import get_loss_entry
 from uav_torchrl.training import builders as B
+from uav_torchrl.training.demonstrations import DEMO_KEY, DemoMixPolicy, demo_margin_term
 from uav_torchrl.training.checkpoint import (
     FORMAT, collector_state, load_checkpoint, restore_collector_state, save_checkpoint,
 )
@@ -82,10 +83,37 @@ def validate_config(cfg: DictConfig) -> None:
     lr_end = cfg.optim.get("lr_end")
     if lr_end is not None and not (isinstance(lr_end, (int, float)) and 0 <= lr_end):
         raise ValueError(f"optim.lr_end={lr_end!r}: must be null (constant learning rate) or a number >= 0")
+    check_demo_config(cfg.get("demo") or {}, num_envs, num_workers)
     if cfg.device not in ("cpu", "cuda") and not str(cfg.device).startswith("cuda:"):
         raise ValueError(f"device={cfg.device!r}: allowed values are cpu, cuda, cuda:N")
     if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"device={cfg.device!r}: CUDA is not available on this machine")
+
+
+def check_demo_config(demo: Any, num_envs: int, num_workers: int) -> None:
+    """demo.*: a known planner, a share that gives at least one scenario (and not all), one process."""
+    from uav_torchrl.baselines import BASELINES
+
+    if demo.get("policy") is None:
+        return
+    if demo.policy not in BASELINES or demo.policy == "drl_ec3":
+        raise ValueError(f"demo.policy={demo.policy!r}: allowed values are null or one of "
+                         f"{sorted(set(BASELINES) - {'drl_ec3'})}")
+    share = demo.get("scenario_share", 0.25)
+    if not isinstance(share, (int, float)) or isinstance(share, bool) or not 1 <= demo_scenarios(share, num_envs) < num_envs:
+        raise ValueError(f"demo.scenario_share={share!r}: must give at least 1 and fewer than "
+                         f"collector.num_envs={num_envs} planner scenarios")
+    for name in ("margin", "weight"):
+        value = demo.get(name, 0.0)
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:
+            raise ValueError(f"demo.{name}={value!r}: must be a number >= 0")
+    if num_workers != 1:
+        raise ValueError(f"demo.policy={demo.policy!r} needs collector.num_workers=1 (got {num_workers})")
+
+
+def demo_scenarios(share: float, num_envs: int) -> int:
+    """How many of the num_envs training scenarios the demo planner flies."""
+    return int(round(float(share) * num_envs))
 
 
 def check_learning_starts(total_frames: int, learning_starts: int) -> None:
@@ -317,6 +345,15 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         mask_key=B.action_mask_key(model_cfg),
     )
     egreedy = egreedy.to(device)
+    # demo.policy: the first demo.scenario_share of the scenarios fly a planner (training/demonstrations.py)
+    demo_cfg = cfg.get("demo") or {}
+    num_demo = demo_scenarios(demo_cfg.get("scenario_share", 0.25), num_envs) if demo_cfg.get("policy") else 0
+    if num_demo:
+        from uav_torchrl.baselines import make_baseline
+
+        planner = make_baseline(demo_cfg.policy, env.base_env)
+        planner.set_seed(cfg.seed)
+        policy = DemoMixPolicy(policy, planner, num_demo)
     env_fns = None
     if num_workers > 1:  # the main env above only provides specs and the loss's action spec
         env_fns = B.worker_env_fns(env_config, num_envs, num_workers, device=device, seed=cfg.seed, env_kwargs=env_kwargs)
@@ -333,6 +370,8 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         transform=B.make_replay_transform(int(cfg.buffer.get("n_steps", 1)), cfg.loss.gamma, views),
     )
     buffer_keys = B.buffer_keys(actor, rebuilt, state)  # views left out, their compact state kept
+    if num_demo:
+        buffer_keys.append(DEMO_KEY)  # [N] bool: the frame was flown by the planner
     loss = B.make_loss(loss_name, actor, env, cfg.loss).to(device)
     target_updater = SoftUpdate(loss, tau=cfg.loss.tau)
     optim_kwargs = {k: v for k, v in cfg.optim.items() if k not in ("name", "lr", "lr_end", "max_grad_norm", "num_updates")}
@@ -343,7 +382,15 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     eval_config = env_config.replace(**dict(cfg.eval.get("env") or {}))
 
     # one gradient step: loss (writes td_error), backward, clip, optimizer step; compile=true: torch.compile
-    update = B.make_update(loss, optimizer, max_grad_norm, compile=bool(cfg.get("compile", False)))
+    # demo.policy: plus demo.weight x DQfD's large-margin term on the planner's frames
+    demo_term = None
+    if num_demo and float(demo_cfg.get("weight", 1.0)) > 0:
+        demo_weight, demo_margin = float(demo_cfg.weight), float(demo_cfg.get("margin", 0.8))
+
+        def demo_term(sample):
+            return demo_weight * demo_margin_term(actor, sample, demo_margin)
+    update = B.make_update(loss, optimizer, max_grad_norm, compile=bool(cfg.get("compile", False)),
+                           extra_loss=demo_term)
 
     frames, updates, batches, elapsed_before = 0, 0, 0, 0.0
     history: dict[str, list] = {"train": [], "eval": []}
@@ -354,6 +401,8 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         egreedy.load_state_dict(resume["egreedy"])
         if num_workers == 1 and resume.get("collector_state"):  # exact resume; workers restart their envs instead
             restore_collector_state(collector, env, resume["collector_state"])
+        if num_demo and resume.get("demo_planner"):
+            policy.load_planner_state(resume["demo_planner"])
         torch.set_rng_state(resume["rng"]["torch"])
         rb._rng.set_state(resume["rng"]["buffer"])
         if resume.get("buffer_dir") and os.path.isdir(resume["buffer_dir"]):
@@ -412,6 +461,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
                     "history": history,
                     "best": best,
                     "swa": swa.state_dict() if swa is not None else None,
+                    "demo_planner": policy.planner_state() if num_demo else None,
                 },
                 os.path.join(run_dir, "checkpoint.pt"),
             )
@@ -468,7 +518,7 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
 
             # ---- metrics of this batch
             with timeit("log"):
-                nxt = data["next"]
+                nxt = data[num_demo:]["next"]  # the navigator's own scenarios (not the demo planner's)
                 done = nxt["done"].squeeze(-1)
                 metrics = {
                     "train/reward_per_step": nxt["reward"].mean().item(),
