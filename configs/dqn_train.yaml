@@ -42,6 +42,7 @@ curriculum:
 
 demo:                    # learning from a planner's flights (training/demonstrations.py, DQfD)
   policy: null           # a baseline name (e.g. evolutionary): the first scenario_share of the training scenarios fly it
+                         # (measured with the navigator: lower at every weight, docs/training.md)
   scenario_share: 0.25   # ... their frames go to the replay buffer flagged "demo"
   margin: 0.8            # DQfD's large margin (Q units): the planner's move must beat every other legal move by this
   weight: 1.0            # the margin term's weight beside the TD loss (train/loss logs their sum)
