@@ -17,14 +17,16 @@ import torch
 from uav_torchrl.baselines import EvolutionaryPolicy
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
 from uav_torchrl.training import load_policy
+from uav_torchrl.world import zone_of
 
 HOVER = 0
 
 
-def split_pairs(action: torch.Tensor, position_m: torch.Tensor, zone_m: float) -> tuple[float, float]:
+def split_pairs(action: torch.Tensor, position_m: torch.Tensor, config: UAVEnvConfig) -> tuple[float, float]:
     """(pairs of moving UAVs sharing a zone with different moves, all such pairs): actions [B, K], positions [B, K, 2]."""
-    zone = (position_m // zone_m).long()
-    same = (zone[:, :, None] == zone[:, None, :]).all(-1) & ~torch.eye(action.shape[1], dtype=torch.bool)
+    column, row = zone_of(position_m, config.zone_m, config.grid_size)
+    zone = row * config.grid_size + column  # [B, K]
+    same = (zone[:, :, None] == zone[:, None, :]) & ~torch.eye(action.shape[1], dtype=torch.bool)
     moving = (action != HOVER)[:, :, None] & (action != HOVER)[:, None, :]
     pairs = same & moving
     return float((pairs & (action[:, :, None] != action[:, None, :])).sum()), float(pairs.sum())
@@ -52,7 +54,7 @@ def main() -> None:
             for path, net in nets.items():
                 proposed = net(td.clone(False))["agents", "action"]
                 agree[path][block] += float(((proposed == action) & (action != HOVER)).sum())
-            split += torch.tensor(split_pairs(action, td["agents", "position_m"], config.zone_m))
+            split += torch.tensor(split_pairs(action, td["agents", "position_m"], config))
             td.set(("agents", "action"), action)
             td = env.step_and_maybe_reset(td)[1]
     for path, hits in agree.items():
