@@ -99,16 +99,19 @@ def check_demo_config(demo: Any, num_envs: int, num_workers: int) -> None:
     if demo.policy not in BASELINES or demo.policy == "drl_ec3":
         raise ValueError(f"demo.policy={demo.policy!r}: allowed values are null or one of "
                          f"{sorted(set(BASELINES) - {'drl_ec3'})}")
-    share = demo.get("scenario_share", 0.25)
+    share = demo.get("scenario_share", DEMO_DEFAULTS["scenario_share"])
     if not isinstance(share, (int, float)) or isinstance(share, bool) or not 1 <= demo_scenarios(share, num_envs) < num_envs:
         raise ValueError(f"demo.scenario_share={share!r}: must give at least 1 and fewer than "
                          f"collector.num_envs={num_envs} planner scenarios")
     for name in ("margin", "weight"):
-        value = demo.get(name, 0.0)
+        value = demo.get(name, DEMO_DEFAULTS[name])
         if not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:
             raise ValueError(f"demo.{name}={value!r}: must be a number >= 0")
     if num_workers != 1:
         raise ValueError(f"demo.policy={demo.policy!r} needs collector.num_workers=1 (got {num_workers})")
+
+
+DEMO_DEFAULTS = {"scenario_share": 0.25, "margin": 0.8, "weight": 1.0}  # configs/dqn_train.yaml's demo.*
 
 
 def demo_scenarios(share: float, num_envs: int) -> int:
@@ -347,7 +350,8 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     egreedy = egreedy.to(device)
     # demo.policy: the first demo.scenario_share of the scenarios fly a planner (training/demonstrations.py)
     demo_cfg = cfg.get("demo") or {}
-    num_demo = demo_scenarios(demo_cfg.get("scenario_share", 0.25), num_envs) if demo_cfg.get("policy") else 0
+    demo = {**DEMO_DEFAULTS, **{k: v for k, v in demo_cfg.items() if k in DEMO_DEFAULTS}}
+    num_demo = demo_scenarios(demo["scenario_share"], num_envs) if demo_cfg.get("policy") else 0
     if num_demo:
         from uav_torchrl.baselines import make_baseline
 
@@ -384,11 +388,9 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     # one gradient step: loss (writes td_error), backward, clip, optimizer step; compile=true: torch.compile
     # demo.policy: plus demo.weight x DQfD's large-margin term on the planner's frames
     demo_term = None
-    if num_demo and float(demo_cfg.get("weight", 1.0)) > 0:
-        demo_weight, demo_margin = float(demo_cfg.weight), float(demo_cfg.get("margin", 0.8))
-
+    if num_demo and demo["weight"] > 0:
         def demo_term(sample):
-            return demo_weight * demo_margin_term(actor, sample, demo_margin)
+            return float(demo["weight"]) * demo_margin_term(actor, sample, float(demo["margin"]))
     update = B.make_update(loss, optimizer, max_grad_norm, compile=bool(cfg.get("compile", False)),
                            extra_loss=demo_term)
 
