@@ -1,0 +1,114 @@
+"""Figure recipes' configs: ``resolve`` (quick=true), ``replicates``, env overrides, the shared preamble ``setup``."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from uav_torchrl.envs import UAVEnvConfig
+from uav_torchrl.training.hydra_configs import register_configs
+
+register_configs()  # _env_fields_unset: the figure recipes' env node (env.<field>=... without +)
+
+CONFIGS = str(Path(__file__).resolve().parents[2] / "configs")
+ZONE_UNIT = "zone widths"
+
+
+def command_line_overrides() -> list[str]:
+    """The Hydra overrides of this run's command line ([] outside a Hydra app)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    return list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+
+
+def resolve(cfg: DictConfig, overrides: Sequence[str] | None = None, log=print) -> DictConfig:
+    """The recipe config, with ``quick_profile`` merged over it when ``quick=true``.
+
+    ``overrides``: the command line's Hydra overrides (default: this Hydra run's). A value given
+    there wins over the quick profile; a profile list named ``overrides`` (training overrides)
+    goes before the command line's list. What quick=true changed is printed in one line.
+    Also sets ``torch.set_num_threads(num_threads)`` and drops the unset (null) env fields.
+    """
+    overrides = command_line_overrides() if overrides is None else list(overrides)
+    given = {o.lstrip("~+").split("=", 1)[0] for o in overrides}
+    cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    cfg.env = {k: v for k, v in (cfg.get("env") or {}).items() if v is not None}
+    if cfg.get("quick"):
+        changed, kept = [], []
+        for key, value in _leaves(OmegaConf.to_container(cfg.get("quick_profile") or {})).items():
+            ours = OmegaConf.select(cfg, key)
+            if any(key == g or key.startswith(g + ".") for g in given):
+                if key.endswith("overrides") and isinstance(value, list):  # quick's budget, then the user's
+                    value = [*value, *(ours or [])]
+                else:
+                    kept.append(f"{key}={ours}")
+                    continue
+            if ours != value:
+                OmegaConf.update(cfg, key, value, merge=False, force_add=True)
+                changed.append(f"{key}={value}")
+        log(f"quick=true set {', '.join(changed) or 'nothing'}"
+            + (f"; kept from the command line: {', '.join(kept)}" if kept else ""))
+    torch.set_num_threads(int(cfg.get("num_threads", 1)))
+    if int(cfg.seeds) < 1:
+        raise ValueError(f"seeds={cfg.seeds}: must be >= 1")
+    return cfg
+
+
+def replicates(cfg: DictConfig) -> list[dict[str, Any]]:
+    """[{"index": i, "train_seed": s_i, "eval_seeds": [...]}] for i < cfg.seeds.
+
+    Training seeds are ``train_seed_offset + i``; evaluation seeds ``eval_seed_offset + 1000 i + j``
+    for j < ``episodes_per_seed``, disjoint from the training seeds and from the training loop's
+    own held-out seeds (100000+ and 200000+).
+    """
+    n, per = int(cfg.seeds), int(cfg.get("episodes_per_seed", 1))
+    t0, e0 = int(cfg.get("train_seed_offset", 0)), int(cfg.get("eval_seed_offset", 300000))
+    return [{"index": i, "train_seed": t0 + i, "eval_seeds": [e0 + 1000 * i + j for j in range(per)]} for i in range(n)]
+
+
+def env_overrides(env: Mapping[str, Any] | None) -> list[str]:
+    """Hydra override strings ``env.<field>=<value>`` for UAVEnvConfig fields."""
+    out = []
+    for key, value in dict(env or {}).items():
+        out.append(f"env.{key}={json.dumps(value) if isinstance(value, str) else value}")
+    return out
+
+
+def base_env_config(cfg: DictConfig, checkpoint: str | None = None) -> UAVEnvConfig:
+    """The env the figure evaluates in: the DQN checkpoint's env when there is one, else ``paper(**cfg.env)``."""
+    if checkpoint:
+        from uav_torchrl.training import load_checkpoint
+
+        return UAVEnvConfig(**load_checkpoint(checkpoint)["env_config"])
+    return UAVEnvConfig.paper(**OmegaConf.to_container(cfg.get("env") or {}, resolve=True))
+
+
+def _leaves(tree: Any, prefix: str = "") -> dict[str, Any]:
+    """{"a.b.c": value} for every leaf of a nested mapping (an empty mapping has none); used by
+    ``resolve`` (the quick profile) and ``cached_run`` (config comparison)."""
+    if isinstance(tree, Mapping):
+        out: dict[str, Any] = {}
+        for k, v in tree.items():
+            out.update(_leaves(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: tree}
+
+
+def run_dir_of_hydra() -> str:
+    from hydra.core.hydra_config import HydraConfig
+
+    return HydraConfig.get().runtime.output_dir
+
+
+def setup(cfg: DictConfig) -> tuple[float, str, DictConfig, list[dict], dict[str, Any]]:
+    """(start time, Hydra run folder, resolved config, replicates, env overrides) of a figure recipe."""
+    start = time.perf_counter()
+    run_dir = run_dir_of_hydra()
+    cfg = resolve(cfg)
+    return start, run_dir, cfg, replicates(cfg), OmegaConf.to_container(cfg.env, resolve=True)

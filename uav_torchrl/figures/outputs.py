@@ -1,0 +1,110 @@
+"""Figure recipes' numbers and files: per-replicate means and bands, curve checks, and
+``write_outputs`` (<name>.png, .csv, .json)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import platform
+import sys
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from uav_torchrl.envs import UAVEnvConfig
+from uav_torchrl.evaluation import evaluate_policy, mean_ci
+from uav_torchrl.jsonio import dump_json
+
+
+def evaluate(policy, config: UAVEnvConfig, seeds: Sequence[int]) -> dict[str, float]:
+    """Mean over ``seeds`` (one greedy episode each, the evaluation harness) of every metric."""
+    result = evaluate_policy(policy, config, list(seeds))
+    return dict(result["mean"])
+
+
+def band(values: Iterable[float]) -> dict[str, float]:
+    """Mean and 95 % t interval over replicates; with one replicate the band collapses to the mean."""
+    v = [float(x) for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    if not v:
+        return {"mean": float("nan"), "ci_low": float("nan"), "ci_high": float("nan"), "n": 0}
+    s = mean_ci(v)
+    low, high = (s["mean"], s["mean"]) if s["n"] < 2 else (s["ci_low"], s["ci_high"])
+    return {"mean": s["mean"], "ci_low": low, "ci_high": high, "n": s["n"]}
+
+
+def roughness(y: Sequence[float]) -> float:
+    """Mean absolute second difference of a curve: 0 for a straight line, large for a zig-zag."""
+    y = [float(v) for v in y]
+    if len(y) < 3:
+        return 0.0
+    return sum(abs(y[i + 1] - 2 * y[i] + y[i - 1]) for i in range(1, len(y) - 1)) / (len(y) - 2)
+
+
+def monotone_violations(y: Sequence[float], increasing: bool = True, tol: float = 0.0) -> int:
+    """Number of adjacent pairs that go the wrong way by more than ``tol``."""
+    sign = 1.0 if increasing else -1.0
+    return sum(1 for a, b in zip(y, y[1:]) if sign * (b - a) < -tol)
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("uav_torchrl", "torch", "torchrl", "tensordict", "hydra-core", "omegaconf", "matplotlib", "numpy"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> None:
+    if columns is None:
+        columns = []
+        for row in rows:
+            columns += [k for k in row if k not in columns]
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(columns), extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in columns})
+
+
+def write_outputs(run_dir: str | Path, name: str, fig, rows: Sequence[Mapping[str, Any]], cfg: DictConfig,
+                  reps: list[dict], start_time: float, columns: Sequence[str] | None = None,
+                  **extra: Any) -> dict[str, str]:
+    """Write <name>.png, <name>.csv and <name>.json into run_dir; returns their paths."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    png, csv_path, js = run_dir / f"{name}.png", run_dir / f"{name}.csv", run_dir / f"{name}.json"
+    fig.savefig(png, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    write_csv(csv_path, rows, columns)
+    report = {
+        "recipe": name,
+        "quick": bool(cfg.get("quick", False)),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+        "seeds": reps,
+        "versions": versions(),
+        "wall_time_s": time.perf_counter() - start_time,
+        "num_threads": torch.get_num_threads(),
+        "command": " ".join(sys.argv),
+        **extra,
+    }
+    dump_json(report, js, default=_json_default)
+    return {"png": str(png), "csv": str(csv_path), "json": str(js)}
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, torch.Tensor):
+        return obj.tolist()
+    if isinstance(obj, UAVEnvConfig):
+        return obj.to_dict()
+    if isinstance(obj, Path):
+        return str(obj)
+    return str(obj)
