@@ -27,7 +27,7 @@ from uav_torchrl.training import register_configs
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 RUN_MARK = "# doc-test: run"
-HYDRA_RECIPES = {"dqn_train": "", "ddpg_ec3_train": "", "evaluate": "", "fig2a_coverage_vs_range": "recipe",
+HYDRA_RECIPES = {"dqn_train": "", "ddpg_ec3_train": "", "evaluate": "", "render_episode": "", "fig2a_coverage_vs_range": "recipe",
                  "fig2b_reward_vs_epoch": "recipe", "fig2c_trajectory": "recipe",
                  "fig3a_convergence_vs_sampling": "recipe", "fig3b_learning_rate": "recipe",
                  "fig3c_uav_speed": "recipe", "ablation_losses": "recipe"}
