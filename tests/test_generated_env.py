@@ -223,7 +223,7 @@ def test_near_wall_shortcut_matches_all_walls():
         usable = ~torch.isnan(on_wall).any(-1) & (torch.arange(16) % 2 == 0)
         position = torch.where(usable[..., None], on_wall.clamp(0.0, 500.0), position)
         action = torch.randint(0, c.num_actions, (8, 16), generator=gen)
-        fast = env._move_generated(position, action)
+        fast = env._move(position, action)
         full = move_uavs(position, action, env.directions, c.step_length_m, env.walls_m, c.area_m)
         for a, b in zip(fast, full):
             assert torch.equal(a, b)

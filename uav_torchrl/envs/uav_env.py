@@ -34,8 +34,8 @@ from uav_torchrl.world import (
     segments_hit_walls,
     move_by,
     move_uavs,
-    near_wall_index,
     rasterise_walls,
+    wall_index,
     zone_of,
 )
 
@@ -112,10 +112,8 @@ class UAVNavigationEnv(EnvBase):
             self.walls_m = floorplan.walls_m.to(dev)
             self.wall_map = rasterise_walls(floorplan.walls_m, c.area_m, c.grid_size).to(dev)
             self.coverage = coverage_table(floorplan.walls_m, c.area_m, c.grid_size, c.coverage_range_m).to(dev)
-            # masks test each UAV's moves against the walls near its zone only (same answers, fewer tests)
-            near = near_wall_index(self.walls_m[None], c.area_m, c.grid_size, c.step_length_m)[0]  # [M, Wn]
-            padded = torch.cat([self.walls_m, torch.full_like(self.walls_m[:1], float("nan"))])  # row W: padding
-            self._zone_walls = padded[near]  # [M, Wn, 4], NaN-padded
+            # moves, crashes and masks test each UAV against the walls near its zone only (same answers)
+            self.wall_index = wall_index(self.walls_m, c.area_m, c.grid_size, c.step_length_m)
         self.directions = action_directions(c.num_actions).to(dev)
         self.num_plans = c.plan_pool_size if self.generated else 1  # plans in the pool ("plan_index" picks one per scenario)
         self.view_tables = None  # for generated plans: the pool's, built by set_plan_pool
@@ -235,10 +233,8 @@ class UAVNavigationEnv(EnvBase):
             )
         self.pool = pool.to(self.device)
         self.coverage = self.pool.coverage
-        # motion and masks test each UAV's move against the few walls near its zone only
-        self._near_index = near_wall_index(self.pool.walls_m, c.area_m, c.grid_size, c.step_length_m)  # [P, M, Wn]
-        nan_row = torch.full_like(self.pool.walls_m[:, :1], float("nan"))
-        self._pool_walls = torch.cat([self.pool.walls_m, nan_row], 1)  # [P, W + 1, 4]: index W is padding
+        # moves, crashes and masks test each UAV against the few walls near its zone in its plan only
+        self.wall_index = wall_index(self.pool.walls_m, c.area_m, c.grid_size, c.step_length_m)
         if c.observation == "local":  # views of every plan (a RebuildViews built before this keeps the old ones)
             self.view_tables = view_tables(self.pool.walls_m, c).to(self.device)
         self._zone_table = None  # the new pool's distances are built on first use
@@ -256,24 +252,15 @@ class UAVNavigationEnv(EnvBase):
             self._zone_table = table.to(self.device)
         return self._zone_table
 
-    def _walls_near(self, position_m: torch.Tensor) -> torch.Tensor:
-        """Generated plans: the walls near each UAV's zone, [B * K, Wn, 4] (NaN-padded), for moves of
-        at most step_length_m (``world.motion.near_wall_index``)."""
-        c = self.config
-        col, row = zone_of(position_m, c.zone_m, c.grid_size)
-        plan = self.plan_index[:, None].expand_as(col)
-        index = self._near_index[plan, row * c.grid_size + col]  # [B, K, Wn]
-        return self._pool_walls[plan[..., None], index].reshape(-1, index.shape[-1], 4)
-
-    def _move_generated(self, position_m: torch.Tensor, action: torch.Tensor):
-        """move_uavs / move_by with each UAV's near walls (same answers, a fraction of the tests)."""
-        c = self.config
+    def _move(self, position_m: torch.Tensor, action: torch.Tensor):
+        """One slot of moves [B, K, 2] by action (discrete [B, K], continuous [B, K, 2]) under the wall
+        rule, each UAV tested against the walls near its zone (``wall_index``: the same answers as
+        all the walls). Returns (position_m, crashed, flown_m)."""
+        c, walls = self.config, self.wall_index.for_plans(self.plan_index)
         if c.action_mode == "discrete":
-            displacement = self.directions[action] * c.step_length_m  # what move_uavs does
-        else:
-            displacement = continuous_displacement_m(action, c.step_length_m)
-        flat = move_by(position_m.reshape(-1, 1, 2), displacement.reshape(-1, 1, 2), self._walls_near(position_m), c.area_m)
-        return flat[0].reshape(position_m.shape), flat[1].reshape(action.shape[:2]), flat[2].reshape(action.shape[:2])
+            return move_uavs(position_m, action, self.directions, c.step_length_m, walls, c.area_m)
+        mover = clip_move if c.wall_rule == "clip" else move_by
+        return mover(position_m, continuous_displacement_m(action, c.step_length_m), walls, c.area_m)
 
     def _set_plans(self, plan_index: torch.Tensor) -> None:
         """Put scenario b on pool plan plan_index[b] ([B] long): walls_m [B, W, 4], wall_map [B, G, G]."""
@@ -454,13 +441,8 @@ class UAVNavigationEnv(EnvBase):
         c = self.config
         if c.action_mode != "discrete":
             return {}
-        if self.generated:  # each UAV against the walls near its zone: [B * K, 1, A] -> [B, K, A]
-            flat = legal_moves(position_m.reshape(-1, 1, 2), self.directions, c.step_length_m, self._walls_near(position_m), c.area_m)
-            return {"agents/action_mask": flat.reshape(*position_m.shape[:-1], -1)}
-        col, row = zone_of(position_m, c.zone_m, c.grid_size)
-        walls = self._zone_walls[row * c.grid_size + col].reshape(col.numel(), self._zone_walls.shape[1], 4)  # [B K, Wn, 4]
-        flat = legal_moves(position_m.reshape(-1, 1, 2), self.directions, c.step_length_m, walls, c.area_m)
-        return {"agents/action_mask": flat.reshape(*position_m.shape[:-1], -1)}
+        walls = self.wall_index.for_plans(self.plan_index)  # each UAV against the walls near its zone
+        return {"agents/action_mask": legal_moves(position_m, self.directions, c.step_length_m, walls, c.area_m)}
 
     def simulate_reset(
         self,
@@ -514,16 +496,7 @@ class UAVNavigationEnv(EnvBase):
     def simulate_step(self, action: torch.Tensor) -> dict[str, torch.Tensor]:
         """Bare-tensor step (the physics kernels without TorchRL): action [B, K] long -> flat dict."""
         c, s = self.config, self._state
-        if self.generated:
-            position_m, crashed, flown_m = self._move_generated(s["position_m"], action)
-        elif c.action_mode == "discrete":
-            position_m, crashed, flown_m = move_uavs(
-                s["position_m"], action, self.directions, c.step_length_m, self.walls_m, c.area_m
-            )
-        else:
-            displacement = continuous_displacement_m(action, c.step_length_m)
-            mover = clip_move if c.wall_rule == "clip" else move_by
-            position_m, crashed, flown_m = mover(s["position_m"], displacement, self.walls_m, c.area_m)
+        position_m, crashed, flown_m = self._move(s["position_m"], action)
         link = self.links(position_m)
         link_ok = link["sinr"] >= self.sinr_threshold
         covered, share = covered_zones(

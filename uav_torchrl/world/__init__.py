@@ -21,6 +21,8 @@ from uav_torchrl.world.motion import (
     move_uavs,
     near_wall_index,
     segments_intersect,
+    wall_index,
+    WallIndex,
 )
 from uav_torchrl.world.raster import (
     decode_wall_borders,
@@ -34,6 +36,7 @@ from uav_torchrl.world.raster import (
 __all__ = [
     "CoverageTable",
     "Floorplan",
+    "WallIndex",
     "action_directions",
     "available_floorplans",
     "border_hit_fraction",
@@ -56,6 +59,7 @@ __all__ = [
     "segments_intersect",
     "wall_borders",
     "wall_cells",
+    "wall_index",
     "zone_centres_m",
     "zone_of",
 ]

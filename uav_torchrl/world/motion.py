@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -20,33 +21,44 @@ def action_directions(num_actions: int) -> torch.Tensor:
 
 def _orientation(a: torch.Tensor, b: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
     """Signed area of (a, b, c), [..., 2] -> [...]."""
-    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    return _orientation_xy(a[..., 0], a[..., 1], b[..., 0], b[..., 1], c[..., 0], c[..., 1])
 
 
-def segments_intersect(p0: torch.Tensor, p1: torch.Tensor, q0: torch.Tensor, q1: torch.Tensor) -> torch.Tensor:
-    """Whether closed segments p0-p1 and q0-q1 touch or cross (broadcast over [..., 2]). Touching counts."""
-    o1, o2 = _orientation(p0, p1, q0), _orientation(p0, p1, q1)
-    o3, o4 = _orientation(q0, q1, p0), _orientation(q0, q1, p1)
+def _orientation_xy(ax, ay, bx, by, cx, cy) -> torch.Tensor:
+    """Signed area of (a, b, c) from coordinate tensors (broadcast)."""
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+def _intersect_xy(p0x, p0y, p1x, p1y, q0x, q0y, q1x, q1y) -> torch.Tensor:
+    """segments_intersect on coordinate tensors (broadcast): the same operations, so the same bits,
+    in whatever memory layout the caller picks (``WallIndex`` puts the points innermost)."""
+    o1, o2 = _orientation_xy(p0x, p0y, p1x, p1y, q0x, q0y), _orientation_xy(p0x, p0y, p1x, p1y, q1x, q1y)
+    o3, o4 = _orientation_xy(q0x, q0y, q1x, q1y, p0x, p0y), _orientation_xy(q0x, q0y, q1x, q1y, p1x, p1y)
     boxes_overlap = (
-        (torch.minimum(p0[..., 0], p1[..., 0]) <= torch.maximum(q0[..., 0], q1[..., 0]))
-        & (torch.minimum(q0[..., 0], q1[..., 0]) <= torch.maximum(p0[..., 0], p1[..., 0]))
-        & (torch.minimum(p0[..., 1], p1[..., 1]) <= torch.maximum(q0[..., 1], q1[..., 1]))
-        & (torch.minimum(q0[..., 1], q1[..., 1]) <= torch.maximum(p0[..., 1], p1[..., 1]))
+        (torch.minimum(p0x, p1x) <= torch.maximum(q0x, q1x))
+        & (torch.minimum(q0x, q1x) <= torch.maximum(p0x, p1x))
+        & (torch.minimum(p0y, p1y) <= torch.maximum(q0y, q1y))
+        & (torch.minimum(q0y, q1y) <= torch.maximum(p0y, p1y))
     )
     return (o1 * o2 <= 0) & (o3 * o4 <= 0) & boxes_overlap
 
 
-def batch_walls(walls_m: torch.Tensor, batch_ndim: int) -> torch.Tensor:
-    """Walls shaped to broadcast against points [B, ..., 2] with ``batch_ndim`` leading dims.
+def segments_intersect(p0: torch.Tensor, p1: torch.Tensor, q0: torch.Tensor, q1: torch.Tensor) -> torch.Tensor:
+    """Whether closed segments p0-p1 and q0-q1 touch or cross (broadcast over [..., 2]). Touching counts."""
+    return _intersect_xy(p0[..., 0], p0[..., 1], p1[..., 0], p1[..., 1], q0[..., 0], q0[..., 1], q1[..., 0], q1[..., 1])
 
-    [W, 4] (one plan) is returned as is; [B, W, 4] (one plan per scenario, NaN-padded rows) becomes
-    [B, 1, ..., 1, W, 4] so that scenario b's points meet scenario b's walls only.
+
+def batch_walls(walls_m: torch.Tensor, batch_ndim: int) -> torch.Tensor:
+    """Walls shaped to broadcast against points [*L, ..., 2] with ``batch_ndim`` leading dims.
+
+    walls [*L, W, 4] with L a prefix of the points' leading dims (NaN-padded rows): [W, 4] is one
+    plan for all points, [B, W, 4] one plan per scenario, [B, K, W, 4] walls per UAV; they become
+    [*L, 1, ..., 1, W, 4] so that the points of L-index l meet the walls of l only.
     """
-    if walls_m.dim() == 2:
-        return walls_m
-    if walls_m.dim() != 3 or walls_m.shape[-1] != 4:
-        raise ValueError(f"walls_m has shape {tuple(walls_m.shape)}: expected [W, 4] or [B, W, 4]")
-    return walls_m.reshape(walls_m.shape[0], *([1] * (batch_ndim - 1)), walls_m.shape[1], 4)
+    lead = walls_m.shape[:-2]
+    if walls_m.dim() < 2 or walls_m.shape[-1] != 4 or len(lead) > batch_ndim:
+        raise ValueError(f"walls_m has shape {tuple(walls_m.shape)}: expected [W, 4], [B, W, 4] or [B, K, W, 4]")
+    return walls_m.reshape(*lead, *([1] * (batch_ndim - len(lead))), walls_m.shape[-2], 4)
 
 
 def near_wall_index(walls_m: torch.Tensor, area_m: float, grid_size: int, reach_m: float) -> torch.Tensor:
@@ -72,12 +84,77 @@ def near_wall_index(walls_m: torch.Tensor, area_m: float, grid_size: int, reach_
     return torch.where(kept, order, torch.full_like(order, w))
 
 
-def crosses_walls(start_m: torch.Tensor, end_m: torch.Tensor, walls_m: torch.Tensor) -> torch.Tensor:
+@dataclass(frozen=True)
+class WallIndex:
+    """The walls near each zone of each plan, built once per plan (``wall_index``): a segment of at
+    most ``reach_m`` that starts in zone z of plan p can only touch the walls listed for (p, z).
+
+    zone_walls_m [P M, Wn, 4]: the near walls of each (plan, zone), row p M + row G + col,
+    NaN-padded. ``plan_index`` [B] long: the plan of each scenario (the points' first dim), None for
+    one plan. Every wall function of ``world`` (``crosses_walls``, ``segments_hit_walls``,
+    ``legal_moves``, ``move_by``, ``move_uavs``, ``clip_move``, ``first_wall_hit_fraction``) takes one
+    in place of walls_m, for segments of at most reach_m.
+    """
+
+    zone_walls_m: torch.Tensor
+    zone_m: float
+    grid_size: int
+    reach_m: float
+    plan_index: torch.Tensor | None = None
+
+    def for_plans(self, plan_index: torch.Tensor | None) -> "WallIndex":
+        """The same index, read with plan plan_index[b] ([B] long) for scenario b."""
+        return replace(self, plan_index=plan_index)
+
+    def _zones(self, start_m: torch.Tensor) -> torch.Tensor:
+        """Row of zone_walls_m [N] of every start point [*S, 2] (N = prod S; S[0] = B with plans)."""
+        cell = (start_m / self.zone_m).floor().long().clamp(0, self.grid_size - 1)  # as world.zone_of
+        zone = cell[..., 1] * self.grid_size + cell[..., 0]
+        if self.plan_index is not None:
+            zone = zone + self.plan_index.reshape(-1, *([1] * (zone.dim() - 1))) * self.grid_size**2
+        return zone.reshape(-1)
+
+    def near(self, start_m: torch.Tensor) -> torch.Tensor:
+        """The walls near each start point [*S, 2]: [*S, Wn, 4] (NaN-padded)."""
+        return self.zone_walls_m.index_select(0, self._zones(start_m)).reshape(*start_m.shape[:-1], -1, 4)
+
+    def crosses(self, start_m: torch.Tensor, end_m: torch.Tensor) -> torch.Tensor:
+        """crosses_walls against the near walls only: start [*L, 1, ..., 1, 2], end [*L, *R, 2] ->
+        bool [*L, *R]. Each start's walls are gathered once, and the points are laid out innermost
+        (coordinate-major [.., R, N]), so every operation runs over contiguous memory."""
+        shape = torch.broadcast_shapes(start_m.shape, end_m.shape)[:-1]
+        start_m = start_m.reshape(*([1] * (len(shape) + 1 - start_m.dim())), *start_m.shape)
+        n = len(shape)
+        while n > 0 and start_m.shape[n - 1] == 1 and shape[n - 1] != 1:
+            n -= 1  # start's trailing broadcast dims (the moves of one UAV)
+        lead = shape[:n]
+        start_m = start_m.reshape(*start_m.shape[:n], 2).expand(*lead, 2)
+        s = start_m.reshape(-1, 2).T.contiguous()  # [2, N]
+        e = end_m.expand(*shape, 2).reshape(s.shape[1], -1, 2).permute(2, 1, 0).contiguous()  # [2, R, N]
+        w = self.zone_walls_m.index_select(0, self._zones(start_m)).permute(2, 1, 0).contiguous()[:, :, None]  # [4, Wn, 1, N]
+        hit = _intersect_xy(s[0], s[1], e[0], e[1], w[0], w[1], w[2], w[3]).any(0)  # [R, N]
+        return hit.T.reshape(shape)
+
+
+def wall_index(walls_m: torch.Tensor, area_m: float, grid_size: int, reach_m: float) -> WallIndex:
+    """WallIndex of one plan [W, 4] or of a pool [P, W, 4] (NaN-padded), for segments of at most
+    reach_m (``near_wall_index``: exact, the index gives the same answers as all the walls)."""
+    plans = walls_m if walls_m.dim() == 3 else walls_m[None]
+    near = near_wall_index(plans, area_m, grid_size, reach_m)  # [P, M, Wn] into W + 1 rows
+    padded = torch.cat([plans, torch.full_like(plans[:, :1], float("nan"))], 1)  # row W: padding
+    zone_walls = padded[torch.arange(len(plans), device=plans.device)[:, None, None], near]  # [P, M, Wn, 4]
+    return WallIndex(zone_walls.flatten(0, 1).contiguous(), area_m / grid_size, grid_size, float(reach_m))
+
+
+def crosses_walls(start_m: torch.Tensor, end_m: torch.Tensor, walls_m: torch.Tensor | WallIndex) -> torch.Tensor:
     """Whether the segment start-end touches any wall: [..., 2] x2 -> bool [...].
 
-    walls_m [W, 4], or [B, W, 4] (one plan per scenario, B the points' first dim); NaN rows
-    (padding) compare False everywhere, so they never block.
+    walls_m [W, 4], [B, W, 4] (one plan per scenario, B the points' first dim) or [B, K, W, 4]
+    (see ``batch_walls``), or a WallIndex; NaN rows (padding) compare False everywhere, so they
+    never block.
     """
+    if isinstance(walls_m, WallIndex):
+        return walls_m.crosses(start_m, end_m)
     if walls_m.shape[-2] == 0:
         return torch.zeros(start_m.shape[:-1], dtype=torch.bool, device=start_m.device)
     walls = batch_walls(walls_m, start_m.dim() - 1)
@@ -90,7 +167,7 @@ def move_uavs(
     action: torch.Tensor,
     directions: torch.Tensor,
     step_length_m: float,
-    walls_m: torch.Tensor,
+    walls_m: torch.Tensor | WallIndex,
     area_m: float,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Apply one decision slot of discrete moves: position [..., K, 2], action [..., K] long.
@@ -110,7 +187,7 @@ def continuous_displacement_m(action: torch.Tensor, step_length_m: float) -> tor
 
 
 def move_by(
-    position_m: torch.Tensor, displacement_m: torch.Tensor, walls_m: torch.Tensor, area_m: float
+    position_m: torch.Tensor, displacement_m: torch.Tensor, walls_m: torch.Tensor | WallIndex, area_m: float
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Move every UAV by displacement [..., K, 2] unless the segment leaves the area or touches a wall.
 
@@ -130,16 +207,19 @@ def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def first_wall_hit_fraction(start_m: torch.Tensor, end_m: torch.Tensor, walls_m: torch.Tensor) -> torch.Tensor:
+def first_wall_hit_fraction(start_m: torch.Tensor, end_m: torch.Tensor, walls_m: torch.Tensor | WallIndex) -> torch.Tensor:
     """Fraction t in [0, 1] of the segment start-end at which it first touches a wall, inf if none.
 
-    start_m, end_m [..., 2], walls [W, 4] -> [...]. A segment collinear with a wall and touching
+    start_m, end_m [..., 2], walls as in ``crosses_walls`` -> [...]. A segment collinear with a wall and touching
     it counts as touching at t = 0 (the move is blocked from its start).
     """
-    if walls_m.shape[0] == 0:
+    if isinstance(walls_m, WallIndex):
+        walls_m = walls_m.near(start_m)  # [..., Wn, 4]
+    if walls_m.shape[-2] == 0:
         return torch.full(start_m.shape[:-1], math.inf, device=start_m.device, dtype=start_m.dtype)
+    walls = batch_walls(walls_m, start_m.dim() - 1)
     p, r = start_m[..., None, :], (end_m - start_m)[..., None, :]  # [..., 1, 2]
-    q0, s = walls_m[:, :2], walls_m[:, 2:] - walls_m[:, :2]  # [W, 2]
+    q0, s = walls[..., :2], walls[..., 2:] - walls[..., :2]  # [..., W, 2]
     qp = q0 - p  # [..., W, 2]
     denom = _cross(r, s)
     safe = torch.where(denom == 0, torch.ones_like(denom), denom)
@@ -161,7 +241,7 @@ def border_hit_fraction(start_m: torch.Tensor, displacement_m: torch.Tensor, are
 
 
 def clip_move(
-    position_m: torch.Tensor, displacement_m: torch.Tensor, walls_m: torch.Tensor, area_m: float,
+    position_m: torch.Tensor, displacement_m: torch.Tensor, walls_m: torch.Tensor | WallIndex, area_m: float,
     margin_m: float = 0.5,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Move every UAV by displacement [..., K, 2], cut short ``margin_m`` before the first wall or

@@ -9,36 +9,25 @@ from __future__ import annotations
 import torch
 
 from uav_torchrl.world.coverage import _segments_meet_square, zone_centres_m
-from uav_torchrl.world.motion import segments_intersect
+from uav_torchrl.world.motion import WallIndex, batch_walls, segments_intersect
 
 
-def walls_like(walls_m: torch.Tensor, batch_ndim: int) -> torch.Tensor:
-    """Walls shaped to broadcast against points with ``batch_ndim`` leading dims and a wall dim.
-
-    [W, 4] -> [W, 4]; [B, W, 4] -> [B, 1, ..., 1, W, 4] (``batch_ndim - 1`` ones), so that a point
-    tensor [B, ..., 2] unsqueezed to [B, ..., 1, 2] meets scenario b's walls only.
-    """
-    if walls_m.dim() == 2:
-        return walls_m
-    if walls_m.dim() != 3:
-        raise ValueError(f"walls_m has shape {tuple(walls_m.shape)}: expected [W, 4] or [B, W, 4]")
-    b, w, _ = walls_m.shape
-    return walls_m.reshape(b, *([1] * (batch_ndim - 1)), w, 4)
-
-
-def segments_hit_walls(start_m: torch.Tensor, end_m: torch.Tensor, walls_m: torch.Tensor) -> torch.Tensor:
+def segments_hit_walls(start_m: torch.Tensor, end_m: torch.Tensor, walls_m: torch.Tensor | WallIndex) -> torch.Tensor:
     """Whether each closed segment start-end [..., 2] touches a wall: bool [...].
 
-    walls [W, 4], or [B, W, 4] with the points' first dim B (NaN rows never hit).
+    walls [W, 4], [B, W, 4] with the points' first dim B, [B, K, W, 4] (``motion.batch_walls``; NaN
+    rows never hit) or a ``WallIndex`` (segments of at most its reach_m).
     """
+    if isinstance(walls_m, WallIndex):
+        return walls_m.crosses(start_m, end_m)
     if walls_m.shape[-2] == 0:
         return torch.zeros(torch.broadcast_shapes(start_m.shape, end_m.shape)[:-1], dtype=torch.bool, device=start_m.device)
-    walls = walls_like(walls_m, start_m.dim() - 1)
+    walls = batch_walls(walls_m, max(start_m.dim(), end_m.dim()) - 1)
     return segments_intersect(start_m[..., None, :], end_m[..., None, :], walls[..., :2], walls[..., 2:]).any(-1)
 
 
 def legal_moves(
-    position_m: torch.Tensor, directions: torch.Tensor, step_length_m: float, walls_m: torch.Tensor, area_m: float
+    position_m: torch.Tensor, directions: torch.Tensor, step_length_m: float, walls_m: torch.Tensor | WallIndex, area_m: float
 ) -> torch.Tensor:
     """Legal-move mask [..., K, A] bool for positions [..., K, 2] and unit directions [A, 2].
 
@@ -47,13 +36,15 @@ def legal_moves(
     for a UAV that stands inside the hall and off the walls (the env never lets it stand elsewhere).
     """
     hover = (directions == 0).all(-1)  # [A]
-    moves = directions[~hover]  # only the moves need the wall test
-    target = position_m[..., None, :] + moves * step_length_m  # [..., K, A', 2]
-    outside = ((target < 0.0) | (target > area_m)).any(-1)
-    hits = segments_hit_walls(position_m[..., None, :], target, walls_m)  # the start's terms once per wall
-    legal = torch.ones(*position_m.shape[:-1], directions.shape[0], dtype=torch.bool, device=position_m.device)
-    legal[..., ~hover] = ~(outside | hits)
-    return legal
+    lead, moving = position_m.shape[:-1], (~hover).nonzero()[:, 0]  # only the moves need the wall test
+    start = position_m.reshape(-1, 2).T  # [2, N]: coordinate-major, the points innermost (fast broadcasts)
+    target = start[:, None, :] + (directions[moving] * step_length_m).T[:, :, None]  # [2, A', N]
+    outside = (target < 0.0) | (target > area_m)
+    ends = target.permute(2, 1, 0).unflatten(0, lead)  # [..., K, A', 2], a view
+    hits = segments_hit_walls(position_m[..., None, :], ends, walls_m).reshape(-1, len(moving)).T  # [A', N]
+    legal = torch.ones(directions.shape[0], start.shape[1], dtype=torch.bool, device=position_m.device)
+    legal[moving] = ~(outside[0] | outside[1] | hits)
+    return legal.T.reshape(*lead, -1)
 
 
 def wall_borders(walls_m: torch.Tensor, area_m: float, grid_size: int) -> tuple[torch.Tensor, torch.Tensor]:
