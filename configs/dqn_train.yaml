@@ -40,13 +40,6 @@ curriculum:
   fixed_plans: [paper_hall]    # env.floorplan=generated: plans mixed into the training pool ...
   fixed_plan_share: 0.0        # ... as this share of it (e.g. 0.25: a quarter of the resets fly them)
 
-demo:                    # learning from a planner's flights (training/demonstrations.py, DQfD)
-  policy: null           # a baseline name (e.g. evolutionary): the first scenario_share of the training scenarios fly it
-                         # (measured with the navigator: lower at every weight, docs/training.md)
-  scenario_share: 0.25   # ... their frames go to the replay buffer flagged "demo"
-  margin: 0.8            # DQfD's large margin (Q units): the planner's move must beat every other legal move by this
-  weight: 1.0            # the margin term's weight beside the TD loss (train/loss logs their sum)
-
 exploration:             # epsilon-greedy, independently per UAV
   eps_init: 1.0
   eps_end: 0.05
@@ -60,9 +53,7 @@ eval:
   final_seed_offset: 200000
   env: {}                # UAVEnvConfig overrides of the evaluation env (default: the training env)
   keep_best: false       # true: the final evaluation (and best_policy.pt) use the weights of the best periodic evaluation
-  weights: online        # target: evaluate (and keep) the soft-updated target network's weights (a Polyak average);
-                         # swa: the equal-weight mean of the online weights after every batch from ...
-  swa_start_fraction: 0.3333  # ... this fraction of collector.total_frames on (before it: the online weights)
+  weights: online        # target: evaluate (and keep) the soft-updated target network's weights (a Polyak average)
 
 checkpoint:
   every_frames: 50000

@@ -4,7 +4,8 @@ Examples:
     python recipes/ddpg_ec3_train.py                               # env=ec3, the JSAC scenario
     python recipes/ddpg_ec3_train.py collector.total_frames=20480 logger=csv
     python recipes/ddpg_ec3_train.py resume=outputs/ddpg_ec3_train/RUN   # continue a stopped run exactly
-Writes config.yaml, checkpoint.pt, metrics.json, learning_curve.png and wandb/ into the run folder.
+A SIGTERM / SIGINT writes the checkpoint and exits 143 / 130 (resume=RUN continues it).
+Writes config.yaml, versions.json, checkpoint.pt, metrics.json, learning_curve.png and wandb/ into the run folder.
 """
 
 from __future__ import annotations
@@ -17,8 +18,8 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from uav_torchrl.ddpg.train import train
-from uav_torchrl.training import register_configs
-from uav_torchrl.training.train import resume_config
+from uav_torchrl.training import register_configs, resume_config
+from uav_torchrl.training.phases import SIGNAL_EXIT_CODES
 
 register_configs()
 
@@ -38,8 +39,8 @@ def main(cfg: DictConfig) -> None:
     finally:  # on error, or when resume wrote into the checkpoint's folder, drop Hydra's empty folder
         if os.path.isdir(fresh) and not os.listdir(fresh):
             os.rmdir(fresh)
-    if metrics.get("interrupted"):
-        return
+    if metrics.get("interrupted"):  # SIGTERM / SIGINT: checkpoint written; 143 / 130 tell the scheduler
+        sys.exit(SIGNAL_EXIT_CODES.get(metrics.get("signal"), 0))
     print(f"coverage_score={metrics['coverage_score']:.4f} fairness={metrics['fairness']:.4f} "
           f"energy_m={metrics['energy_m']:.1f} train_time_s={metrics['train_time_s']:.0f} -> {run_dir}")
 

@@ -5,7 +5,8 @@ Examples:
     python recipes/dqn_train.py env=small collector.total_frames=100000 logger=csv
     python recipes/dqn_train.py loss=qmix env.observation=map seed=1
     python recipes/dqn_train.py resume=outputs/dqn_train/RUN   # continue a stopped run exactly (its saved config)
-Writes config.yaml, checkpoint.pt, metrics.json, learning_curve.png and wandb/ into the run folder.
+A SIGTERM / SIGINT writes the checkpoint and exits 143 / 130 (resume=RUN continues it).
+Writes config.yaml, versions.json, checkpoint.pt, metrics.json, learning_curve.png and wandb/ into the run folder.
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from uav_torchrl.training import register_configs, train
-from uav_torchrl.training.train import resume_config
+from uav_torchrl.training import register_configs, resume_config, train
+from uav_torchrl.training.phases import SIGNAL_EXIT_CODES
 
 register_configs()
 
@@ -40,9 +41,10 @@ def main(cfg: DictConfig) -> None:
     finally:  # on error, or when resume wrote into the checkpoint's folder, drop Hydra's folder (only .hydra/ in it)
         if os.path.isdir(fresh) and set(os.listdir(fresh)) <= {".hydra"}:
             shutil.rmtree(fresh)
-    if not metrics.get("interrupted"):
-        print(f"coverage_score={metrics['coverage_score']:.4f} fairness={metrics['fairness']:.4f} "
-              f"episode_reward={metrics['episode_reward']:.4g} train_time_s={metrics['train_time_s']:.0f} -> {run_dir}")
+    if metrics.get("interrupted"):  # SIGTERM / SIGINT: checkpoint written; 143 / 130 tell the scheduler
+        sys.exit(SIGNAL_EXIT_CODES.get(metrics.get("signal"), 0))
+    print(f"coverage_score={metrics['coverage_score']:.4f} fairness={metrics['fairness']:.4f} "
+          f"episode_reward={metrics['episode_reward']:.4g} train_time_s={metrics['train_time_s']:.0f} -> {run_dir}")
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from uav_torchrl.training import register_configs
+from uav_torchrl.training import register_configs, train
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = str(ROOT / "configs")
@@ -58,23 +58,31 @@ def handlers():
     return signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
 
 
-def test_sigterm_to_the_recipe_then_resume_from_the_path_alone(tmp_path):
-    """A real SIGTERM from outside to `python recipes/dqn_train.py`: exit 0, one line, a checkpoint
-    short of the budget and no metrics.json; `resume=DIR` alone (no other override) finishes it."""
-    run = tmp_path / "run"
+def signal_the_recipe(recipe: str, overrides: list[str], run: Path, sig: int, cwd: Path):
+    """Starts `python recipes/<recipe>.py`, sends ``sig`` once its first checkpoint exists; (rc, out + err, env)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    cmd = [sys.executable, str(ROOT / "recipes" / "dqn_train.py"), *DQN_TINY, "collector.total_frames=1280",
-           "checkpoint.every_frames=64", f"hydra.run.dir={run}"]
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cmd = [sys.executable, str(ROOT / "recipes" / f"{recipe}.py"), *overrides, "checkpoint.every_frames=64",
+           f"hydra.run.dir={run}"]
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while not (run / "checkpoint.pt").exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err[-2000:]
-    lines = [ln for ln in (out + err).splitlines() if "SIGTERM" in ln]
-    assert len(lines) == 1 and "checkpoint written" in lines[0] and f"resume={run}" in lines[0], out + err
-    assert "Traceback" not in err
+    return proc.returncode, out + err, env
+
+
+def test_sigterm_to_the_recipe_exits_143_then_resume_from_the_path_alone(tmp_path):
+    """A real SIGTERM from outside to `python recipes/dqn_train.py`: exit 143 (128 + 15, what SLURM and
+    submitit read as "stopped"), one line, a checkpoint short of the budget and no metrics.json;
+    `resume=DIR` alone (no other override) finishes it with exit 0."""
+    run = tmp_path / "run"
+    rc, said, env = signal_the_recipe("dqn_train", [*DQN_TINY, "collector.total_frames=1280"], run, signal.SIGTERM,
+                                      tmp_path)
+    assert rc == 143, said[-2000:]
+    lines = [ln for ln in said.splitlines() if "SIGTERM" in ln]
+    assert len(lines) == 1 and "checkpoint written" in lines[0] and f"resume={run}" in lines[0], said
+    assert "Traceback" not in said
     ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
     assert 64 <= ckpt["frames"] < 1280 and not (run / "metrics.json").exists()
 
@@ -86,22 +94,34 @@ def test_sigterm_to_the_recipe_then_resume_from_the_path_alone(tmp_path):
     assert torch.load(run / "checkpoint.pt", weights_only=True)["frames"] == 1280
 
 
+def test_sigint_to_the_ddpg_recipe_exits_130(tmp_path):
+    """A real SIGINT (Ctrl-C) to `python recipes/ddpg_ec3_train.py`: exit 130 (128 + 2), a checkpoint short
+    of the budget, no metrics.json, no traceback."""
+    run = tmp_path / "run"
+    rc, said, _ = signal_the_recipe("ddpg_ec3_train", [*DDPG_TINY, "collector.total_frames=1280"], run,
+                                    signal.SIGINT, tmp_path)
+    assert rc == 130, said[-2000:]
+    assert "Traceback" not in said and len([ln for ln in said.splitlines() if "SIGINT" in ln]) == 1, said
+    assert 64 <= torch.load(run / "checkpoint.pt", weights_only=True)["frames"] < 1280
+    assert not (run / "metrics.json").exists()
+
+
 def test_dqn_sigterm_in_the_final_evaluation(tmp_path, monkeypatch, capsys):
-    T = sys.modules["uav_torchrl.training.train"]  # the module (the package exports a function of that name)
+    import uav_torchrl.training.phases as T
 
     before = handlers()
     final = lambda actor, config, seeds, device: seeds[0] >= 200000  # noqa: E731 - the final evaluation's seeds
     monkeypatch.setattr(T, "greedy_evaluation", kill_self_when(T, "greedy_evaluation", signal.SIGTERM, final))
     cfg = compose_cfg("dqn_train", [*DQN_TINY, "collector.total_frames=128"])
-    out = T.train(cfg, str(tmp_path), progress=False)
-    assert out == {"interrupted": True, "frames": 128, "stage": "final_evaluation"}
+    out = train(cfg, str(tmp_path), progress=False)
+    assert out == {"interrupted": True, "frames": 128, "stage": "final_evaluation", "signal": "SIGTERM"}
     assert handlers() == before
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["frames"] == 128
     assert not (tmp_path / "metrics.json").exists() and not (tmp_path / "metrics.json.tmp").exists()
     said = [ln for ln in capsys.readouterr().out.splitlines() if "SIGTERM" in ln]
     assert len(said) == 1 and "during the final evaluation" in said[0]
     monkeypatch.undo()
-    done = T.train(compose_cfg("dqn_train", [*DQN_TINY, "collector.total_frames=128", f"resume={tmp_path}"]),
+    done = train(compose_cfg("dqn_train", [*DQN_TINY, "collector.total_frames=128", f"resume={tmp_path}"]),
                    str(tmp_path), progress=False)  # resumed at the budget: only the evaluation runs
     assert done["frames"] == 128 and (tmp_path / "metrics.json").is_file()
 
@@ -110,12 +130,13 @@ def test_dqn_sigterm_in_the_final_evaluation(tmp_path, monkeypatch, capsys):
 def test_ddpg_signal_mid_run(tmp_path, monkeypatch, capsys, sig):
     """A signal during batch 2's evaluation: the batch ends, a checkpoint at 128 frames, no final evaluation."""
     import uav_torchrl.ddpg.train as D
+    import uav_torchrl.training.phases as P
 
     before = handlers()
-    monkeypatch.setattr(D, "periodic_evaluation", kill_self_when(D, "periodic_evaluation", sig))
+    monkeypatch.setattr(P, "periodic_evaluation", kill_self_when(P, "periodic_evaluation", sig))
     out = D.train(compose_cfg("ddpg_ec3_train", [*DDPG_TINY, "collector.total_frames=640"]), str(tmp_path),
                   progress=False)
-    assert out == {"interrupted": True, "frames": 128}
+    assert out == {"interrupted": True, "frames": 128, "signal": signal.Signals(sig).name}
     assert handlers() == before
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["frames"] == 128
     assert (tmp_path / "replay_buffer.pt").is_file() and not (tmp_path / "metrics.json").exists()
@@ -127,13 +148,13 @@ def test_ddpg_time_budget_then_signal_in_the_final_evaluation(tmp_path, monkeypa
     """max_train_time_s=0 stops after the first batch and runs the final evaluation; a SIGTERM there
     keeps the checkpoint and writes no metrics.json. Without the signal metrics.json says stopped_early."""
     import uav_torchrl.ddpg.train as D
-    T = sys.modules["uav_torchrl.training.train"]  # the module (the package exports a function of that name)
+    import uav_torchrl.training.phases as T
 
     before = handlers()
     cfg = compose_cfg("ddpg_ec3_train", [*DDPG_TINY, "collector.total_frames=640", "collector.max_train_time_s=0"])
     monkeypatch.setattr(T, "greedy_evaluation", kill_self_when(T, "greedy_evaluation", signal.SIGTERM))
     out = D.train(cfg, str(tmp_path / "a"), progress=False)
-    assert out == {"interrupted": True, "frames": 64, "stage": "final_evaluation"}
+    assert out == {"interrupted": True, "frames": 64, "stage": "final_evaluation", "signal": "SIGTERM"}
     assert handlers() == before
     assert torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)["frames"] == 64
     assert not (tmp_path / "a" / "metrics.json").exists()

@@ -122,6 +122,19 @@ def test_wandb_offline_logger(tmp_path):
     assert any((tmp_path / "wandb").glob("offline-run-*"))
 
 
+def test_wandb_resume_continues_the_same_run(tmp_path):
+    """A stopped run keeps its W&B id in wandb_id.txt; resumed, it logs to that id again (offline:
+    a second offline-run folder of the same run, which `wandb sync` merges), and no other id appears."""
+    train(cfg_for("logger=wandb", "collector.total_frames=192"), str(tmp_path), stop_after_batches=1, progress=False)
+    run_id = (tmp_path / "wandb_id.txt").read_text().strip()
+    first = {p.name for p in (tmp_path / "wandb").glob("offline-run-*")}
+    assert [name.rsplit("-", 1)[1] for name in first] == [run_id]
+    train(cfg_for("logger=wandb", "collector.total_frames=192", f"resume={tmp_path}"), str(tmp_path), progress=False)
+    runs = {p.name for p in (tmp_path / "wandb").glob("offline-run-*")}
+    assert {name.rsplit("-", 1)[1] for name in runs} == {run_id} and (tmp_path / "wandb_id.txt").read_text().strip() == run_id
+    assert (tmp_path / "metrics.json").is_file()
+
+
 TIMING = ("train_time_s", "frames_per_s", "timers", "versions")
 
 
@@ -274,28 +287,6 @@ def test_eval_weights_target_evaluates_and_delivers_the_target_network(tmp_path)
     assert again["mean"]["coverage_score"] == pytest.approx(metrics["selected"]["validation_coverage_score"], abs=1e-6)
 
 
-def test_eval_weights_swa_delivers_the_mean_of_the_online_weights(tmp_path):
-    """eval.weights=swa: the delivered policy is the equal-weight mean of the online weights after
-    each batch from eval.swa_start_fraction of the run on (here frames 192, 256, 320 and 384 of 384),
-    each read from the checkpoint of a run stopped there (the evaluations do not touch the training)."""
-    overrides = ("collector.total_frames=384", "eval.every_frames=384", "eval.seed_offset=400000", "eval.num_seeds=1")
-    online = []
-    for batches in (3, 4, 5, 6):
-        train(cfg_for(*overrides), str(tmp_path / f"b{batches}"), progress=False, stop_after_batches=batches)
-        online.append(torch.load(tmp_path / f"b{batches}" / "checkpoint.pt", weights_only=True)["model"])
-    metrics = train(cfg_for(*overrides, "eval.weights=swa", "eval.swa_start_fraction=0.5"), str(tmp_path / "swa"),
-                    progress=False)
-    assert metrics["selected"]["weights"] == "swa" and metrics["selected"]["frames"] == 384
-    delivered = torch.load(tmp_path / "swa" / "best_policy.pt", weights_only=True)["model"]
-    last = torch.load(tmp_path / "swa" / "checkpoint.pt", weights_only=True)
-    for name, value in delivered.items():
-        mean = sum(w[name] for w in online) / 4
-        assert torch.allclose(value, mean, rtol=1e-5, atol=1e-7), name
-        assert torch.equal(last["model"][name], online[-1][name]), name  # training unchanged by the averaging
-    assert any(not torch.allclose(delivered[k], online[-1][k]) for k in delivered)
-    assert int(last["swa"]["n_averaged"]) == 4
-
-
 def test_lr_end_decays_the_learning_rate_linearly_over_the_frames(tmp_path):
     """optim.lr_end: the optimizer's learning rate after the last update of a run stopped at frame f
     is lr + (lr_end - lr) * f / total_frames (hand-computed: 1e-3 -> 1e-4 over 384 frames)."""
@@ -309,8 +300,7 @@ def test_lr_end_decays_the_learning_rate_linearly_over_the_frames(tmp_path):
 @pytest.mark.parametrize(
     "overrides, message",
     [
-        (["eval.weights=ema"], "eval.weights='ema': allowed values are online, target, swa"),
-        (["eval.swa_start_fraction=1"], r"eval.swa_start_fraction=1: must be a number in \[0, 1\)"),
+        (["eval.weights=ema"], "eval.weights='ema': allowed values are online, target"),
         (["optim.lr_end=-1"], r"optim.lr_end=-1: must be null \(constant learning rate\) or a number >= 0"),
         (["collector.total_frames=-5"], "collector.total_frames=-5: must be a positive integer"),
         (["collector.frames_per_batch=60"], "must be a multiple of collector.num_envs=8"),

@@ -18,7 +18,7 @@ import time
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl._utils import timeit
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -28,14 +28,12 @@ from tqdm import tqdm
 
 from uav_torchrl.ddpg.models import ACTION_KEY, make_ec3_actor, make_ec3_critic, wrap_action
 from uav_torchrl.training import builders as B
-from uav_torchrl.training.checkpoint import (
-    FORMAT, collector_state, load_checkpoint, restore_collector_state, save_checkpoint,
+from uav_torchrl.training.checkpoint import collector_state, load_checkpoint, restore_collector_state
+from uav_torchrl.training.phases import (
+    RunCounters, StopSignals, checkpoint_dir, finish_run, log_metrics, make_run_logger, next_multiple, progress_bar,
+    run_record, select_best, start_run, stopped_in_training, validate_and_select, validate_common, write_checkpoint,
 )
 from uav_torchrl.training.replay_io import FILENAME as REPLAY_FILE, load_replay_buffer, save_replay_buffer
-from uav_torchrl.training.train import (
-    StopSignals, check_learning_starts, check_resume_config, finish_run,
-    library_logs_through, periodic_evaluation, select_best, track_best,
-)
 
 ALGORITHM = "drl_ec3"
 REWARD_KEY = "ec3_reward"  # per-UAV mean of ("agents", "reward"): the team term minus the crash share
@@ -44,24 +42,18 @@ BUFFER_KEYS = ["state", ("agents", "action"), ("next", "state"), ("next", REWARD
 
 
 def validate_config(cfg: DictConfig) -> None:
-    """Bad inputs raise a one-line ValueError before anything is written."""
+    """Bad inputs raise a one-line ValueError before anything is written (phases.validate_common, then DDPG's)."""
     config = B.make_env_config(cfg.env)
     if config.action_mode != "continuous":
         raise ValueError(f"env.action_mode={config.action_mode!r}: DRL-EC3 needs 'continuous'")
-    for name in ("collector.num_envs", "collector.frames_per_batch", "collector.total_frames", "buffer.size",
-                 "buffer.batch_size"):
+    validate_common(cfg)
+    for name in ("buffer.size", "buffer.batch_size"):
         section, field = name.split(".")
         value = cfg[section][field]
         if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
             raise ValueError(f"{name}={value!r}: must be a positive integer")
-    check_learning_starts(cfg.collector.total_frames, cfg.collector.learning_starts)
-    if cfg.collector.frames_per_batch % cfg.collector.num_envs:
-        raise ValueError(f"collector.frames_per_batch={cfg.collector.frames_per_batch}: must be a multiple of "
-                         f"collector.num_envs={cfg.collector.num_envs}")
     if not 0 < cfg.loss.gamma <= 1 or not 0 < cfg.loss.tau <= 1:
         raise ValueError(f"loss.gamma={cfg.loss.gamma}, loss.tau={cfg.loss.tau}: both must lie in (0, 1]")
-    if cfg.logger.backend not in ("wandb", "csv", "none"):
-        raise ValueError(f"unknown logger {cfg.logger.backend!r}; available: ['wandb', 'csv', 'none']")
 
 
 def make_exploration(actor, action_spec, noise_cfg, annealing_batches: int):
@@ -83,16 +75,9 @@ def make_exploration(actor, action_spec, noise_cfg, annealing_batches: int):
 
 def ec3_checkpoint(env_config, cfg, actor, critic, extra: dict[str, Any]) -> dict[str, Any]:
     """A plain-dict checkpoint (loads with weights_only=True) in the DQN pipeline's format."""
-    return {
-        "format": FORMAT,
-        "algorithm": ALGORITHM,
-        "env_config": env_config.to_dict(),
-        "cfg": OmegaConf.to_container(cfg, resolve=True),
-        "model_cfg": {"hidden": list(cfg.model.hidden), "head": str(cfg.model.get("head", "angle"))},
-        "actor": actor.state_dict(),
-        "critic": critic.state_dict(),
-        **extra,
-    }
+    model_cfg = {"hidden": list(cfg.model.hidden), "head": str(cfg.model.get("head", "angle"))}
+    return {**run_record(cfg, env_config, model_cfg, algorithm=ALGORITHM),
+            "actor": actor.state_dict(), "critic": critic.state_dict(), **extra}
 
 
 def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = None, progress: bool = True) -> dict:
@@ -111,16 +96,10 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
 
 def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: int | None) -> dict:
     validate_config(cfg)
-    resume = load_checkpoint(cfg.resume) if cfg.get("resume") else None
-    if resume is not None:
-        check_resume_config(cfg, resume["cfg"], cfg.resume)
-        if resume.get("algorithm") != ALGORITHM:
-            raise ValueError(f"resume={cfg.resume!r}: not a DRL-EC3 checkpoint (algorithm {resume.get('algorithm')!r})")
-    torch.set_num_threads(int(cfg.num_threads))
-    torch.manual_seed(cfg.seed)
+    if cfg.get("resume") and (algorithm := load_checkpoint(cfg.resume).get("algorithm")) != ALGORITHM:
+        raise ValueError(f"resume={cfg.resume!r}: not a DRL-EC3 checkpoint (algorithm {algorithm!r})")
+    resume = start_run(cfg, run_dir)
     device = cfg.device
-    os.makedirs(run_dir, exist_ok=True)
-    OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
 
     # ---- hyperparameters, all visible here
     total_frames = cfg.collector.total_frames
@@ -152,15 +131,11 @@ def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: in
                                    lr=cfg.optim.actor_lr, weight_decay=cfg.optim.actor_weight_decay)
     critic_optim = torch.optim.Adam(loss.value_network_params.flatten_keys().values(),
                                     lr=cfg.optim.critic_lr, weight_decay=cfg.optim.critic_weight_decay)
-    logger = B.make_logger(
-        cfg.logger.backend, run_dir, cfg.logger.exp_name, mode=cfg.logger.get("mode", "offline"),
-        project=cfg.logger.get("project"), group=cfg.logger.get("group"),
-        config=OmegaConf.to_container(cfg, resolve=True),
-    )
+    logger = make_run_logger(cfg, run_dir)
     eval_seeds = [cfg.eval.seed_offset + i for i in range(cfg.eval.num_seeds)]
 
-    frames, updates, batches, elapsed_before = 0, 0, 0, 0.0
-    history: dict[str, list] = {"train": [], "eval": [], "loss": []}
+    counters = RunCounters.resumed(resume)
+    counters.history.setdefault("loss", [])
     if resume is not None:  # continue exactly where the checkpoint stopped
         actor.load_state_dict(resume["actor"])
         critic.load_state_dict(resume["critic"])
@@ -170,48 +145,37 @@ def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: in
         noise.load_state_dict(resume["noise"])
         restore_collector_state(collector, env, resume["collector_state"])
         torch.set_rng_state(resume["rng"]["torch"])
-        ckpt_dir = cfg.resume if os.path.isdir(cfg.resume) else os.path.dirname(os.path.abspath(cfg.resume))
-        load_replay_buffer(rb, os.path.join(ckpt_dir, resume["buffer_file"]), resume["frames"])
-        frames, updates, batches = resume["frames"], resume["updates"], resume["batches"]
-        elapsed_before, history = resume["elapsed_s"], resume["history"]
+        load_replay_buffer(rb, os.path.join(checkpoint_dir(cfg.resume), resume["buffer_file"]), resume["frames"])
     keep_best = bool(cfg.eval.get("keep_best", False))
-    best = resume.get("best") if resume else None
-    start = time.perf_counter()
-    next_eval = (frames // cfg.eval.every_frames + 1) * cfg.eval.every_frames
+    next_eval = next_multiple(counters.frames, cfg.eval.every_frames)
+    record = {k: v for k, v in ec3_checkpoint(env_config, cfg, actor, critic, {}).items() if k not in ("actor", "critic")}
 
-    def checkpoint() -> None:
-        with timeit("checkpoint"):  # the compact replay buffer first; checkpoint.pt names its frames
-            save_replay_buffer(rb, os.path.join(run_dir, REPLAY_FILE), frames)
-            save_checkpoint(
-                ec3_checkpoint(env_config, cfg, actor, critic, {
-                    "frames": frames, "updates": updates, "batches": batches,
-                    "elapsed_s": elapsed_before + time.perf_counter() - start,
-                    "loss": loss.state_dict(), "actor_optimizer": actor_optim.state_dict(),
-                    "critic_optimizer": critic_optim.state_dict(), "noise": noise.state_dict(),
-                    "collector_state": collector_state(collector, env),
-                    "rng": {"torch": torch.get_rng_state()}, "buffer_file": REPLAY_FILE,
-                    "history": history, "best": best,
-                }),
-                os.path.join(run_dir, "checkpoint.pt"),
-            )
+    def checkpoint() -> None:  # the compact replay buffer first; checkpoint.pt names its frames
+        save_replay_buffer(rb, os.path.join(run_dir, REPLAY_FILE), counters.frames)
+        write_checkpoint(run_dir, record, counters, {
+            "actor": actor.state_dict(), "critic": critic.state_dict(),
+            "loss": loss.state_dict(), "actor_optimizer": actor_optim.state_dict(),
+            "critic_optimizer": critic_optim.state_dict(), "noise": noise.state_dict(),
+            "collector_state": collector_state(collector, env), "buffer_file": REPLAY_FILE,
+        })
 
     # SIGINT / SIGTERM: finish the current batch, write a checkpoint, stop (resume=PATH continues exactly);
     # during the final evaluation: stop there. The wall-clock budget max_train_time_s ends training early
     # and still runs the final evaluation.
     stop = StopSignals()
     max_time_s = cfg.collector.get("max_train_time_s")
-    next_ckpt = (frames // cfg.checkpoint.every_frames + 1) * cfg.checkpoint.every_frames
+    next_ckpt = next_multiple(counters.frames, cfg.checkpoint.every_frames)
     stopped_early = False
     batches_this_call = 0
 
     timeit.erase()
-    bar = tqdm(total=collector.total_frames, initial=frames, unit="frame", dynamic_ncols=True, disable=not progress)
-    quiet_bar = library_logs_through(bar)
+    bar, quiet_bar = progress_bar(collector.total_frames, counters.frames, progress)
+    counters.started = time.perf_counter()
     try:
         for data in collector:  # [num_envs, frames_per_batch / num_envs]
             n = data.numel()
-            frames += n
-            batches += 1
+            counters.frames += n
+            counters.batches += 1
             batches_this_call += 1
             with timeit("buffer_extend"):
                 nxt = data["next"]
@@ -220,7 +184,7 @@ def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: in
 
             # ---- learning: critic step, actor step, soft target update
             critic_losses, actor_losses, qvalues = [], [], []
-            if frames >= learning_starts:
+            if counters.frames >= learning_starts:
                 for _ in range(num_updates):
                     with timeit("sample"):
                         sample = rb.sample()
@@ -235,7 +199,7 @@ def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: in
                         critic_optim.step()
                         actor_optim.step()
                         target_updater.step()
-                    updates += 1
+                    counters.updates += 1
                     critic_losses.append(out["loss_value"].detach())
                     actor_losses.append(out["loss_actor"].detach())
                     qvalues.append(out["pred_value"].detach().mean())
@@ -249,49 +213,44 @@ def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: in
                     "train/crash_rate": nxt["agents", "crashed"].float().mean().item(),
                     "train/mean_fraction": data["agents", "action"][..., 1].mean().item(),
                     "train/sigma": noise.sigma.item(),
-                    "train/updates": updates,
-                    "train/frames_per_s": (frames - (resume["frames"] if resume else 0)) / max(time.perf_counter() - start, 1e-9),
+                    "train/updates": counters.updates,
+                    "train/frames_per_s": counters.frames_per_s(),
                 }
                 if done.any():
                     metrics["train/episode_coverage_score"] = nxt["coverage_score"][done].mean().item()
                     metrics["train/episode_fairness"] = nxt["fairness"][done].mean().item()
-                    history["train"].append({"frames": frames, "coverage_score": metrics["train/episode_coverage_score"]})
+                    counters.history["train"].append({"frames": counters.frames,
+                                                      "coverage_score": metrics["train/episode_coverage_score"]})
                 if critic_losses:
                     metrics["train/loss_value"] = torch.stack(critic_losses).mean().item()
                     metrics["train/loss_actor"] = torch.stack(actor_losses).mean().item()
                     metrics["train/q_value"] = torch.stack(qvalues).mean().item()
-                    history["loss"].append({"frames": frames, "loss_value": metrics["train/loss_value"],
-                                            "loss_actor": metrics["train/loss_actor"]})
-                if frames >= next_eval:
-                    periodic_evaluation(actor, env_config, eval_seeds, device, frames, metrics, history)
+                    counters.history["loss"].append({"frames": counters.frames, "loss_value": metrics["train/loss_value"],
+                                                     "loss_actor": metrics["train/loss_actor"]})
+                if counters.frames >= next_eval:
+                    validate_and_select(actor, env_config, eval_seeds, device, counters.frames, metrics, counters,
+                                        actor if keep_best else None)
                     next_eval += cfg.eval.every_frames
-                    if keep_best:
-                        best = track_best(best, frames, metrics["eval/coverage_score"], actor.state_dict())
-                if logger is not None:
-                    for k, v in {**metrics, **timeit.todict(prefix="time")}.items():
-                        logger.log_scalar(k, v, step=frames)
+                log_metrics(logger, metrics, counters.frames)
                 bar.update(n)
                 postfix = {"fps": f"{metrics['train/frames_per_s']:.0f}", "sigma": f"{metrics['train/sigma']:.2f}",
                            "cov": f"{metrics['train/coverage']:.3f}", "frac": f"{metrics['train/mean_fraction']:.2f}"}
                 if "eval/coverage_score" in metrics:
                     postfix["eval_cov"] = f"{metrics['eval/coverage_score']:.3f}"
                 bar.set_postfix(postfix)
-            if frames >= next_ckpt:
+            if counters.frames >= next_ckpt:
                 checkpoint()
                 next_ckpt += cfg.checkpoint.every_frames
             if stop.requested or (stop_after_batches is not None and batches_this_call >= stop_after_batches):
                 checkpoint()
                 bar.close()
-                tqdm.write(f"{stop.name or 'stopped'} at {frames} of {collector.total_frames} frames: checkpoint "
-                           f"written to {run_dir}/checkpoint.pt (continue with resume={run_dir})")
-                stop.restore()
-                return {"interrupted": True, "frames": frames}
-            if max_time_s is not None and elapsed_before + time.perf_counter() - start > max_time_s:
-                tqdm.write(f"stopping at {frames} frames (collector.max_train_time_s={max_time_s}); "
+                return stopped_in_training(stop, run_dir, counters.frames, collector.total_frames, logger)
+            if max_time_s is not None and counters.train_time_s() > max_time_s:
+                tqdm.write(f"stopping at {counters.frames} frames (collector.max_train_time_s={max_time_s}); "
                            "checkpoint and final evaluation follow")
                 stopped_early = True
                 break
-        train_time_s = elapsed_before + time.perf_counter() - start
+        train_time_s = counters.train_time_s()
         checkpoint()
     except BaseException:
         stop.restore()
@@ -302,13 +261,12 @@ def _train(cfg: DictConfig, run_dir: str, progress: bool, stop_after_batches: in
         collector.shutdown()
 
     # ---- final greedy evaluation on held-out seeds, of the kept policy
-    run_info = {"frames": frames, "updates": updates, "stopped_early": stopped_early,
+    run_info = {"frames": counters.frames, "updates": counters.updates, "stopped_early": stopped_early,
                 "train_time_s": train_time_s, "loss": ALGORITHM}
-    if keep_best and best is not None:
-        record = {k: v for k, v in ec3_checkpoint(env_config, cfg, actor, critic, {}).items() if k not in ("actor", "critic")}
-        run_info["selected"] = select_best(best, actor, record, "actor", run_dir)
+    if keep_best and counters.best is not None:
+        run_info["selected"] = select_best(counters.best, actor, record, "actor", run_dir)
     return finish_run(
-        actor, env_config, cfg, device, run_dir, logger, history,
+        actor, env_config, cfg, device, run_dir, logger, counters.history,
         run_info=run_info,
         title=f"DRL-EC3 (DDPG), K={env_config.num_uavs}, {env_config.area_m:g} m area",
         logged=("coverage_score", "fairness", "episode_reward", "crash_rate", "energy_m"),

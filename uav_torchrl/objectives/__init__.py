@@ -30,18 +30,21 @@ AGENT_KEYS = dict(
 
 @dataclass(frozen=True)
 class LossEntry:
-    """build(actor, env, gamma=..., loss_function=..., **extra) -> LossModule; dueling: network variant."""
+    """build(actor, env, gamma=..., loss_function=..., **extra) -> LossModule; dueling: network variant;
+    loop: the training loop that trains it (``training.train.register_loop`` name or "pkg.module:function")."""
 
     build: Callable[..., LossModule]
     dueling: bool = False
     team_reward: bool = False
+    loop: str = "dqn"
 
 
 LOSSES: dict[str, LossEntry] = {}
 
 
-def register_loss(name: str, build: Callable[..., LossModule], *, dueling: bool = False, team_reward: bool = False):
-    LOSSES[name] = LossEntry(build, dueling, team_reward)
+def register_loss(name: str, build: Callable[..., LossModule], *, dueling: bool = False, team_reward: bool = False,
+                  loop: str = "dqn"):
+    LOSSES[name] = LossEntry(build, dueling, team_reward, loop)
 
 
 def available_losses() -> list[str]:

@@ -323,22 +323,19 @@ def make_loss(name: str, actor, env, loss_cfg: Mapping[str, Any]):
     return _make_loss(name, actor, env.base_env if hasattr(env, "base_env") else env, **kwargs)
 
 
-def make_update(loss, optimizer: torch.optim.Optimizer, max_grad_norm: float, compile: bool = False,
-                extra_loss: Callable[[Any], torch.Tensor] | None = None):
+def make_update(loss, optimizer: torch.optim.Optimizer, max_grad_norm: float, compile: bool = False):
     """``update(sample) -> (loss, grad_norm)``: one gradient step on a sampled batch.
 
     loss forward (which writes "td_error" into ``sample`` for the priorities), backward, gradient
     norm clipping, optimizer step. Both returned values stay tensors on the loss's device, so an
     update needs no host sync. ``compile=True`` wraps the whole step in ``torch.compile`` (tested on
     CPU against the eager step in tests/test_scale.py; the first call compiles, tens of seconds).
-    The soft target update stays outside (``SoftUpdate.step``). ``extra_loss(sample) -> []``, if
-    given, is added to the loss before the backward pass (e.g. the demonstrations' margin term).
+    The soft target update stays outside (``SoftUpdate.step``).
     """
     params = list(loss.parameters())
 
     def update(sample):
-        loss_td = loss(sample)
-        total = loss_td["loss"] if extra_loss is None else loss_td["loss"] + extra_loss(sample)
+        total = loss(sample)["loss"]
         optimizer.zero_grad()
         total.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
@@ -376,6 +373,7 @@ def make_logger(backend: str, run_dir: str, exp_name: str, **kwargs: Any):
             project=kwargs.get("project", "uav-torchrl"),
             group=kwargs.get("group"),
             config=kwargs.get("config"),
+            id=kwargs.get("id"),  # a resumed run's id: the same W&B run continues (resume="allow")
         )
     raise ValueError(f"unknown logger {backend!r}; available: ['wandb', 'csv', 'none']")
 
