@@ -17,11 +17,13 @@ setup: $(STAMP)
 train: $(STAMP)
 	$(VPY) recipes/dqn_train.py $(ARGS)
 
+# make test: the default suite (not the slow marker), at most 5 minutes on 2 CPU cores; it prints
+# its 15 slowest tests. make test-slow: the long checks (learning checks, subprocess sweeps, compile).
 test: $(STAMP)
-	$(VPY) -m pytest -q $(ARGS)
+	$(VPY) -m pytest -q --durations=15 $(ARGS)
 
 test-slow: $(STAMP)
-	$(VPY) -m pytest -q -m slow $(ARGS)
+	$(VPY) -m pytest -q -m slow --durations=15 $(ARGS)
 
 bench: $(STAMP)
 	$(VPY) recipes/bench_env.py $(ARGS)
