@@ -309,6 +309,14 @@ def test_lr_end_decays_the_learning_rate_linearly_over_the_frames(tmp_path):
         (["logger.backend=tensorboard"], "unknown logger 'tensorboard'"),
         (["collector.total_frames=64"], r"collector.total_frames=64 <= collector.learning_starts=64: the run would make no "
                                         "gradient update"),
+        # refused at start-up, not after the whole training run
+        (["eval.final_episodes=0"], "eval.final_episodes=0: must be a positive integer"),
+        (["eval.num_seeds=0"], "eval.num_seeds=0: must be a positive integer"),
+        (["eval.every_frames=-64"], "eval.every_frames=-64: must be a positive integer"),
+        (["checkpoint.every_frames=0"], "checkpoint.every_frames=0: must be a positive integer"),
+        (["num_threads=0"], "num_threads=0: must be a positive integer"),
+        (["seed=-1"], "seed=-1: must be an integer >= 0"),
+        (["eval.keep_best=maybe"], "eval.keep_best='maybe': must be true or false"),
     ],
 )
 def test_bad_input_one_line_error_nothing_written(tmp_path, overrides, message):
@@ -317,6 +325,22 @@ def test_bad_input_one_line_error_nothing_written(tmp_path, overrides, message):
         train(cfg_for(*overrides), str(run), progress=False)
     assert "\n" not in str(err.value)
     assert not run.exists()
+
+
+def test_recipe_refuses_a_bad_setting_at_once_in_one_line_exit_2(tmp_path):
+    """`python recipes/dqn_train.py eval.final_episodes=0`: exit code 2 and one line naming the key,
+    before any training (no run folder is left)."""
+    import subprocess
+    import sys
+
+    root = Path(CONFIGS).parent
+    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, str(root / "recipes" / "dqn_train.py"), *TINY, "eval.final_episodes=0",
+                           f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert proc.stderr.strip().splitlines() == ["error: eval.final_episodes=0: must be a positive integer"]
+    assert not (tmp_path / "run").exists()
 
 
 def test_unknown_loss_or_preset_is_a_compose_error():
@@ -347,6 +371,66 @@ def test_learning_check_small(tmp_path):
           f"({metrics['coverage_score'] / random_cov:.2f}x) in {metrics['train_time_s']:.0f} s")
     assert metrics["train_time_s"] <= 300
     assert metrics["coverage_score"] >= 1.5 * random_cov
+
+
+# A loss and a model of one's own, plugged in by import path (this file is importable as test_training).
+PLUGIN_CALLS: list[dict] = []
+
+
+def build_plugin_loss(actor, env, **kwargs):
+    """A user's loss: TorchRL's DQNLoss with the L1 TD error (recording what it was given)."""
+    from uav_torchrl.objectives import LOSSES
+
+    PLUGIN_CALLS.append(kwargs)
+    return LOSSES["dqn"].build(actor, env, **{**kwargs, "loss_function": "l1"})
+
+
+class LinearQ(torch.nn.Module):
+    """A user's model: Q = W x + b on each UAV's own scalars ("agents", "observation") [*, K, d] -> [*, K, A]."""
+
+    in_keys = [("agents", "observation")]
+
+    def __init__(self, num_scalars: int, num_actions: int) -> None:
+        super().__init__()
+        self.linear = torch.nn.Linear(num_scalars, num_actions)
+
+    def forward(self, x):
+        return self.linear(x)
+
+
+def build_plugin_model(config, observation_spec, model_cfg):
+    assert model_cfg["name"] == "test_training:build_plugin_model"
+    return LinearQ(observation_spec["agents", "observation"].shape[-1], config.num_actions)
+
+
+def test_loss_and_model_plugged_in_by_import_path(tmp_path):
+    """loss.name / model.name as import paths (as on the command line): the run trains the user's loss
+    (given the loss group's gamma) on the user's model; load_policy rebuilds the model from the
+    checkpoint, and its greedy move is the argmax of W x + b computed here by hand."""
+    PLUGIN_CALLS.clear()
+    cfg = cfg_for("loss.name=test_training:build_plugin_loss", "model.name=test_training:build_plugin_model")
+    metrics = train(cfg, str(tmp_path), progress=False)
+    assert metrics["loss"] == "test_training:build_plugin_loss" and metrics["updates"] == 16
+    assert len(PLUGIN_CALLS) == 1 and PLUGIN_CALLS[0]["gamma"] == 0.95  # configs/loss/dqn.yaml
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert sorted(ckpt["model"]) == ["linear.bias", "linear.weight"]
+    assert ckpt["loss"]["value_network_params.module.0.module.linear.weight"].ne(0).any()
+    config = make_env_config(cfg.env)
+    env = UAVNavigationEnv(config, num_envs=2, seed=3)
+    td = load_policy(str(tmp_path / "checkpoint.pt"), env)(env.reset())
+    by_hand = td["agents", "observation"] @ ckpt["model"]["linear.weight"].T + ckpt["model"]["linear.bias"]
+    assert torch.equal(td["agents", "action"], by_hand.argmax(-1))
+
+
+@pytest.mark.parametrize("override, message", [
+    ("loss.name=no_such_module:build", r"loss.name='no_such_module:build': cannot import it \(ModuleNotFoundError"),
+    ("model.name=test_training:nothing_here", r"model.name='test_training:nothing_here': cannot import it \(AttributeError"),
+    ("model.name=test_training:PLUGIN_CALLS", r"model.name='test_training:PLUGIN_CALLS': not callable \(list\)"),
+])
+def test_bad_plugin_path_is_one_line(tmp_path, override, message):
+    with pytest.raises(ValueError, match=message) as err:
+        train(cfg_for(override), str(tmp_path / "run"), progress=False)
+    assert "\n" not in str(err.value) and not (tmp_path / "run").exists()
 
 
 def test_resume_config_takes_the_saved_config_and_lists_every_refused_key(tmp_path):

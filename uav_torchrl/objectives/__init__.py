@@ -8,10 +8,15 @@ Every entry builds a TorchRL ``LossModule`` around the Q-value actor (keys under
 - ``vdn`` / ``qmix``: ``QMixerLoss`` with ``VDNMixer`` / ``QMixer`` (state = the env's global
   "state" [B, 4K]) on the team reward "reward" [B, 1].
 All use a target network (``delay_value=True``) that the train loop soft-updates with ``SoftUpdate``.
+
+A loss of one's own needs no edit here: ``loss.name=my_pkg.my_mod:build_my_loss`` (an import path,
+"module:attribute") names either a ``LossEntry`` or a ``build`` function as above; the loss
+group's other fields (``gamma``, ``loss_function``, ...) are its keyword arguments.
 """
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -20,7 +25,7 @@ from torchrl.modules import QMixer, VDNMixer
 from torchrl.objectives import DQNLoss, LossModule, ValueEstimators
 from torchrl.objectives.multiagent import QMixerLoss
 
-__all__ = ["LOSSES", "LossEntry", "register_loss", "make_loss", "available_losses"]
+__all__ = ["LOSSES", "LossEntry", "register_loss", "make_loss", "available_losses", "import_object"]
 
 AGENT_KEYS = dict(
     action=("agents", "action"),
@@ -52,9 +57,26 @@ def available_losses() -> list[str]:
 
 
 def get_loss_entry(name: str) -> LossEntry:
-    if name not in LOSSES:
-        raise ValueError(f"unknown loss {name!r}; available: {available_losses()}")
-    return LOSSES[name]
+    """The registered loss ``name``, or the plug-in at the import path "module:attribute"."""
+    if name in LOSSES:
+        return LOSSES[name]
+    if ":" in name:
+        target = import_object(name, "loss.name")
+        return target if isinstance(target, LossEntry) else LossEntry(target)
+    raise ValueError(f"unknown loss {name!r}; available: {available_losses()} or an import path pkg.module:build")
+
+
+def import_object(path: str, key: str) -> Any:
+    """The callable at ``path`` ("pkg.module:attribute"); a one-line ValueError naming ``key`` otherwise."""
+    module, _, attr = path.partition(":")
+    try:
+        target = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise ValueError(f"{key}={path!r}: cannot import it ({type(exc).__name__}: {exc}); "
+                         "the module must be importable, e.g. PYTHONPATH=. for a file in this folder") from None
+    if not callable(target):
+        raise ValueError(f"{key}={path!r}: not callable ({type(target).__name__})")
+    return target
 
 
 def make_loss(name: str, actor, env, **kwargs: Any) -> LossModule:

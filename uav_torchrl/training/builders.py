@@ -18,7 +18,7 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
 from uav_torchrl.envs.shaping import MoveCost, PotentialShaping, StartCurriculum, TimeLimitTerminal, mix_plan_pool
 from uav_torchrl.models import NavigatorQNet, PaperQNet
-from uav_torchrl.objectives import get_loss_entry, make_loss as _make_loss
+from uav_torchrl.objectives import get_loss_entry, import_object, make_loss as _make_loss
 from uav_torchrl.training.replay import replay_transforms
 
 # What the replay buffer keeps of each transition (observations once per scenario, not per UAV).
@@ -72,7 +72,7 @@ def model_record(model: Mapping[str, Any] | None, dueling: bool, observation_spe
         return {"name": "paper", "dueling": bool(dueling), "head_hidden": int((model or {}).get("head_hidden", 128))}
     record = dict(model)
     record["dueling"] = bool(record.get("dueling", False) or dueling)
-    if observation_spec is not None:
+    if observation_spec is not None and model_name(model) == "navigator":
         record.update(navigator_shapes(observation_spec))
     return record
 
@@ -131,9 +131,13 @@ NAVIGATOR_KEYS = [("agents", "view"), ("agents", "view_coarse"), ("agents", "obs
 
 
 def model_name(model: Mapping[str, Any] | None) -> str:
+    """"paper", "navigator" or a plug-in's import path "pkg.module:build" (checked importable)."""
     name = "paper" if model is None else model.get("name", "paper")
+    if ":" in str(name):
+        import_object(name, "model.name")
+        return name
     if name not in MODELS:
-        raise ValueError(f"unknown model {name!r}; available: {list(MODELS)}")
+        raise ValueError(f"unknown model {name!r}; available: {list(MODELS)} or an import path pkg.module:build")
     return name
 
 
@@ -158,8 +162,13 @@ def make_qnet(
 
     navigator: its input shapes come from ``observation_spec`` (the env's) or from the model's own
     ``view_shape`` / ``coarse_shape`` / ``num_scalars`` entries (a checkpoint's model_cfg).
+    A plug-in (``model.name=pkg.module:build``): ``build(config, observation_spec, model) -> nn.Module``
+    (uav_torchrl/models/__init__.py).
     """
-    if model_name(model) == "paper":
+    name = model_name(model)
+    if ":" in name:
+        return import_object(name, "model.name")(config, observation_spec, dict(model))
+    if name == "paper":
         size = config.num_uavs if config.observation == "rss" else config.grid_size
         return PaperQNet(
             config.num_uavs, config.num_actions, size, config.observation, dueling=dueling, head_hidden=head_hidden
@@ -185,7 +194,10 @@ def make_actor(config: UAVEnvConfig, qnet: torch.nn.Module, action_spec, model: 
     With a masked navigator the greedy action (and so DQNLoss's TD-target max, which reads the
     same actor on ("next", ...)) ranges over the legal moves ("agents", "action_mask") only.
     """
-    if model_name(model) == "navigator":
+    name = model_name(model)
+    if ":" in name:  # a plug-in names the env keys its forward reads
+        in_keys = [tuple(k) if isinstance(k, (list, tuple)) else k for k in qnet.in_keys]
+    elif name == "navigator":
         in_keys = list(NAVIGATOR_KEYS)
     else:
         in_keys = ["observation"] if config.observation == "rss" else ["observation", ("agents", "observation")]

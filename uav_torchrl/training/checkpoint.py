@@ -86,7 +86,9 @@ def load_policy(checkpoint_path: str, env) -> TensorDictModule:
             raise ValueError(f"checkpoint {checkpoint_path!r} expects other navigator inputs ({'; '.join(diff)})")
     else:
         check_compatible(ckpt["env_config"], config, checkpoint_path)
-    qnet = make_qnet(config, dueling=model_cfg["dueling"], head_hidden=model_cfg.get("head_hidden", 128), model=model_cfg)
+    plugin = ":" in model_name(model_cfg)  # a plug-in is rebuilt from the env's spec (it must be importable)
+    qnet = make_qnet(config, dueling=model_cfg["dueling"], head_hidden=model_cfg.get("head_hidden", 128), model=model_cfg,
+                     observation_spec=base.observation_spec if plugin else None)
     qnet.load_state_dict(ckpt["model"])
     qnet.eval().requires_grad_(False)
     return make_actor(config, qnet, base.full_action_spec_unbatched, model=model_cfg).to(base.device)
