@@ -25,8 +25,9 @@ nodes: 1
 tasks_per_node: 1
 array_parallelism: 64    # runs of the sweep that may run at once
 # submitit asks SLURM for SIGUSR2 signal_delay_s before the limit; at the limit SLURM sends SIGTERM,
-# on which train() finishes its batch and writes checkpoint.pt: resume=<run dir>/checkpoint.pt
-# continues the run. A requeue (max_num_timeout > 0) would restart it from scratch, so it stays 0.
+# on which train() finishes its batch, writes checkpoint.pt and the recipe exits 143:
+# resume=<run dir> continues the run. A requeue (max_num_timeout > 0) would restart it from
+# scratch, so it stays 0 (docs/scale.md: a self-requeueing sbatch script).
 signal_delay_s: 120
 max_num_timeout: 0
 setup: null              # shell lines run before the job, e.g. ["source .venv/bin/activate"]
