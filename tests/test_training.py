@@ -15,7 +15,7 @@ from torchrl.objectives import SoftUpdate
 from uav_torchrl.baselines import RandomPolicy
 from uav_torchrl.envs import UAVNavigationEnv
 from uav_torchrl.evaluation import evaluate_policy
-from uav_torchrl.objectives import available_losses
+from uav_torchrl.objectives import LossEntry, available_losses
 from uav_torchrl.training import (
     BUFFER_KEYS, load_policy, make_actor, make_buffer, make_collector, make_env, make_env_config,
     make_exploration, make_loss, make_optimizer, make_qnet, register_configs, train,
@@ -327,6 +327,7 @@ def test_bad_input_one_line_error_nothing_written(tmp_path, overrides, message):
     assert not run.exists()
 
 
+@pytest.mark.slow  # a subprocess (~14 s of imports); the same check in process: test_bad_input_one_line_error_nothing_written
 def test_recipe_refuses_a_bad_setting_at_once_in_one_line_exit_2(tmp_path):
     """`python recipes/dqn_train.py eval.final_episodes=0`: exit code 2 and one line naming the key,
     before any training (no run folder is left)."""
@@ -420,6 +421,22 @@ def test_loss_and_model_plugged_in_by_import_path(tmp_path):
     td = load_policy(str(tmp_path / "checkpoint.pt"), env)(env.reset())
     by_hand = td["agents", "observation"] @ ckpt["model"]["linear.weight"].T + ckpt["model"]["linear.bias"]
     assert torch.equal(td["agents", "action"], by_hand.argmax(-1))
+
+
+def other_family_loop(cfg, run_dir, *, stop_after_batches=None, progress=True):
+    """A loss family's own training loop (as MAPPO's would be): returns what it was called with."""
+    return {"loop": "other", "loss": cfg.loss.name, "run_dir": run_dir, "stop_after_batches": stop_after_batches}
+
+
+OTHER_FAMILY = LossEntry(build_plugin_loss, loop="test_training:other_family_loop")
+
+
+def test_train_dispatches_on_the_loss_familys_loop(tmp_path):
+    """train() runs the loop that LossEntry.loop names (here an import path), with its arguments."""
+    out = train(cfg_for("loss.name=test_training:OTHER_FAMILY"), str(tmp_path), stop_after_batches=3, progress=False)
+    assert out == {"loop": "other", "loss": "test_training:OTHER_FAMILY", "run_dir": str(tmp_path),
+                   "stop_after_batches": 3}
+    assert not any(tmp_path.iterdir())  # the DQN loop did not run
 
 
 @pytest.mark.parametrize("override, message", [

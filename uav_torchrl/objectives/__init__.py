@@ -61,20 +61,21 @@ def get_loss_entry(name: str) -> LossEntry:
     if name in LOSSES:
         return LOSSES[name]
     if ":" in name:
-        target = import_object(name, "loss.name")
+        target = import_object(name, "loss.name", LossEntry)
         return target if isinstance(target, LossEntry) else LossEntry(target)
     raise ValueError(f"unknown loss {name!r}; available: {available_losses()} or an import path pkg.module:build")
 
 
-def import_object(path: str, key: str) -> Any:
-    """The callable at ``path`` ("pkg.module:attribute"); a one-line ValueError naming ``key`` otherwise."""
+def import_object(path: str, key: str, also: type | None = None) -> Any:
+    """The callable (or instance of ``also``) at ``path`` ("pkg.module:attribute"); a one-line
+    ValueError naming ``key`` otherwise."""
     module, _, attr = path.partition(":")
     try:
         target = getattr(importlib.import_module(module), attr)
     except (ImportError, AttributeError, ValueError) as exc:
         raise ValueError(f"{key}={path!r}: cannot import it ({type(exc).__name__}: {exc}); "
                          "the module must be importable, e.g. PYTHONPATH=. for a file in this folder") from None
-    if not callable(target):
+    if not callable(target) and not (also is not None and isinstance(target, also)):
         raise ValueError(f"{key}={path!r}: not callable ({type(target).__name__})")
     return target
 
