@@ -453,7 +453,7 @@ def test_bad_plugin_path_is_one_line(tmp_path, override, message):
 def test_resume_config_takes_the_saved_config_and_lists_every_refused_key(tmp_path):
     """resume=PATH alone gives the saved run config (not the defaults); logger, eval, checkpoint and
     a larger total_frames may change; any other override is refused with every differing key."""
-    from uav_torchrl.training.train import resume_config
+    from uav_torchrl.training import resume_config
 
     train(cfg_for("env.num_uavs=6"), str(tmp_path), progress=False)
     with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):

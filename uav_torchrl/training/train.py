@@ -32,16 +32,13 @@ from uav_torchrl.objectives import get_loss_entry
 from uav_torchrl.training import builders as B
 from uav_torchrl.training.checkpoint import collector_state, restore_collector_state
 from uav_torchrl.training.phases import (
-    RESUME_MAY_CHANGE, RunCounters, StopSignals, check_learning_starts, check_resume_config, checkpoint_dir,
-    finish_run, greedy_evaluation, log_metrics, make_run_logger, next_multiple, periodic_evaluation, positive_int,
-    progress_bar, resume_config, run_record, select_best, start_run, stopped_in_training, track_best,
-    validate_and_select, validate_common, write_checkpoint,
+    RunCounters, StopSignals, checkpoint_dir, finish_run, log_metrics, make_run_logger, next_multiple, positive_int,
+    progress_bar, run_record, select_best, start_run, stopped_in_training, validate_and_select, validate_common,
+    write_checkpoint,
 )
 from uav_torchrl.training.replay_io import FILENAME as REPLAY_FILE, load_replay_buffer, save_replay_buffer
 
-__all__ = ["train", "register_loop", "training_loop", "train_dqn", "validate_config", "resume_config",
-           "RESUME_MAY_CHANGE", "check_resume_config", "check_learning_starts", "greedy_evaluation",
-           "periodic_evaluation", "track_best", "select_best", "StopSignals", "finish_run"]
+__all__ = ["train", "register_loop", "training_loop", "train_dqn", "validate_config"]
 
 
 # ------------------------------------------------------------------ the entry point
