@@ -1,59 +1,158 @@
-"""A/B timing of env.step in two (or more) source trees, e.g. before and after a change.
+"""A/B timing of env.step in two (or more) source trees, e.g. this commit against the one before a change.
 
-    git archive <commit> | tar -x -C /tmp/before        # an export of the code before
-    python recipes/bench_compare_trees.py --trees before=/tmp/before after=$PWD --rounds 6 --steps 5
-    python recipes/bench_compare_trees.py --trees hall=$PWD 'gen=$PWD@{"floorplan": "generated"}'
+    python recipes/bench_compare_trees.py --trees before=git:a80c385 after=.
+    python recipes/bench_compare_trees.py --trees before=git:a80c385 after=. --batch-sizes 1024 --beamformers mrt \\
+        --observations rss --rounds 6
+    python recipes/bench_compare_trees.py --trees hall=. 'gen=.@{"floorplan": "generated"}'
 
-Each round runs one fresh process per tree (PYTHONPATH = the tree, one thread), B = --B scenarios
-of the paper preset (plus the JSON overrides after '@'), random actions, --steps timed env.step
-calls after 2 warm-up steps; the tree order alternates between rounds (ABBA), which cancels the
-order effect a loaded machine shows. Prints the median per-step time of each tree and the ratios
-to the first; --cpu-time times CPU seconds of the process instead of wall time; --out saves JSON.
+A tree is a folder (PYTHONPATH = it) or ``git:COMMIT``, exported from this repository with ``git
+archive`` into a temporary folder; JSON env overrides may follow an '@'. Each round runs one fresh
+process per tree (one torch thread), which times every setting (B x beamformer x observation, on the
+paper preset plus --overrides): 2 warm-up steps, then --steps timed env.step calls with random
+actions, in wall and in process CPU time. The tree order alternates between rounds (ABBA), which
+cancels the order effect a loaded machine shows. Prints, per setting, the median ms per step of
+each tree and the speed-up of each tree over the first (its median time / theirs); --out saves JSON.
 """
-import argparse, json, os, statistics, subprocess, sys
+import argparse, itertools, json, os, statistics, subprocess, sys, tempfile
 
 CHILD = r'''
-import os, sys, time, json, torch
+import sys, time, json, torch
 torch.set_num_threads(1)
 from uav_torchrl.envs import UAVNavigationEnv
 kw = json.loads(sys.argv[1])
-env = UAVNavigationEnv(num_envs=kw["B"], seed=0, **kw["overrides"])
-td = env.reset()
-gen = torch.Generator().manual_seed(0)
-times = []
-for i in range(kw["warmup"] + kw["steps"]):
-    td["agents", "action"] = torch.randint(0, env.config.num_actions, (kw["B"], env.config.num_uavs), generator=gen)
-    t = time.process_time() if kw.get("cpu") else time.perf_counter()
-    td = env.step(td)["next"].clone()
-    if i >= kw["warmup"]:
-        times.append((time.process_time() if kw.get("cpu") else time.perf_counter()) - t)
-print(json.dumps(times))
+out = {}
+for name, overrides in kw["settings"].items():
+    B = overrides.pop("B")
+    env = UAVNavigationEnv(num_envs=B, seed=0, **overrides)
+    td = env.reset()
+    gen = torch.Generator().manual_seed(0)
+    wall, cpu = [], []
+    for i in range(kw["warmup"] + kw["steps"]):
+        td["agents", "action"] = torch.randint(0, env.config.num_actions, (B, env.config.num_uavs), generator=gen)
+        t, c = time.perf_counter(), time.process_time()
+        td = env.step(td)["next"].clone()
+        if i >= kw["warmup"]:
+            wall.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
+    out[name] = {"wall_s": wall, "cpu_s": cpu}
+print(json.dumps(out))
 '''
 
-p = argparse.ArgumentParser()
-p.add_argument("--trees", nargs="+", required=True)
-p.add_argument("--rounds", type=int, default=3)
-p.add_argument("--steps", type=int, default=8)
-p.add_argument("--B", type=int, default=256)
-p.add_argument("--overrides", default="{}")
-p.add_argument("--out", default=None)
-p.add_argument("--cpu-time", action="store_true", help="time.process_time (CPU seconds of the process) instead of wall time")
-a = p.parse_args()
-trees = dict(t.split("=", 1) for t in a.trees)  # name=path or name=path@{"json": "overrides"}
-res = {k: [] for k in trees}
-env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-for r in range(a.rounds):
-    order = list(trees.items()) if r % 2 == 0 else list(trees.items())[::-1]  # ABBA: cancels order effects
-    for name, path in order:
-        path, _, extra = path.partition("@")
-        kw = {"B": a.B, "steps": a.steps, "warmup": 2, "overrides": {**json.loads(a.overrides), **json.loads(extra or "{}")}, "cpu": a.cpu_time}
-        out = subprocess.run([sys.executable, "-c", CHILD, json.dumps(kw)], cwd=path, env=dict(env, PYTHONPATH=path),
-                             capture_output=True, text=True, check=True)
-        res[name] += json.loads(out.stdout.strip().splitlines()[-1])
-summary = {k: statistics.median(v) for k, v in res.items()}
-names = list(trees)
-print({k: round(v * 1e3, 1) for k, v in summary.items()}, "ms/step (median)")
-for n in names[1:]:
-    print(f"ratio {n}/{names[0]} = {summary[n] / summary[names[0]]:.3f}")
-if a.out:
-    json.dump({"trees": trees, "B": a.B, "overrides": a.overrides, "times_s": res, "median_s": summary}, open(a.out, "w"), indent=1)
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit code 2 (the recipes' error style)
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
+def fail(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = Parser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--trees", nargs="+", required=True, help="name=folder or name=git:COMMIT, optionally @{json overrides}")
+    p.add_argument("--rounds", type=int, default=4)
+    p.add_argument("--steps", type=int, default=5, help="timed env.step calls per setting and round")
+    p.add_argument("--batch-sizes", type=int, nargs="+", default=[64, 256, 1024])
+    p.add_argument("--beamformers", nargs="+", default=["mrt", "zf"], choices=["mrt", "zf", "rzf"])
+    p.add_argument("--observations", nargs="+", default=["rss", "local"], choices=["rss", "map", "local"])
+    p.add_argument("--overrides", default="{}", help="JSON env overrides for every tree")
+    p.add_argument("--out", default=None)
+    a = p.parse_args(argv)
+    if a.rounds < 1 or a.steps < 1 or min(a.batch_sizes) < 1:
+        fail(f"--rounds={a.rounds}, --steps={a.steps}, --batch-sizes={a.batch_sizes}: each must be >= 1")
+    return a
+
+
+def json_arg(text: str, what: str) -> dict:
+    try:
+        value = json.loads(text or "{}")
+    except json.JSONDecodeError as exc:
+        fail(f"{what}={text!r}: not JSON ({exc})")
+    if not isinstance(value, dict):
+        fail(f"{what}={text!r}: must be a JSON object of env overrides")
+    return value
+
+
+def resolve_trees(specs: list[str], workdir: str) -> dict[str, tuple[str, dict, str]]:
+    """name -> (folder, overrides, label with the commit)."""
+    trees = {}
+    for spec in specs:
+        name, sep, rest = spec.partition("=")
+        if not sep or not name:
+            fail(f"--trees {spec!r}: expected name=folder or name=git:COMMIT")
+        where, _, extra = rest.partition("@")
+        if where.startswith("git:"):
+            commit = where[4:]
+            sha = subprocess.run(["git", "rev-parse", "--short", commit], capture_output=True, text=True)
+            if sha.returncode != 0:
+                fail(f"--trees {spec!r}: {commit!r} is not a commit of this repository")
+            folder = os.path.join(workdir, f"{name}-{sha.stdout.strip()}")
+            os.makedirs(folder)
+            archive = subprocess.Popen(["git", "archive", commit], stdout=subprocess.PIPE)
+            subprocess.run(["tar", "-x", "-C", folder], stdin=archive.stdout, check=True)
+            archive.wait()
+            label = sha.stdout.strip()
+        else:
+            folder = os.path.abspath(where)
+            if not os.path.isdir(os.path.join(folder, "uav_torchrl")):
+                fail(f"--trees {spec!r}: {folder} holds no uav_torchrl package")
+            head = subprocess.run(["git", "-C", folder, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+            dirty = subprocess.run(["git", "-C", folder, "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
+            label = (head.stdout.strip() or folder) + ("+changes" if dirty.stdout.strip() else "")
+        trees[name] = (folder, json_arg(extra, f"--trees {name}@"), label)
+    return trees
+
+
+def main() -> None:
+    a = parse_args()
+    common = json_arg(a.overrides, "--overrides")
+    settings = {f"B={b} {bf} {obs}": {"B": b, "beamformer": bf, "observation": obs}
+                for b, bf, obs in itertools.product(a.batch_sizes, a.beamformers, a.observations)}
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    with tempfile.TemporaryDirectory() as workdir:
+        trees = resolve_trees(a.trees, workdir)
+        times = {t: {s: {"wall_s": [], "cpu_s": []} for s in settings} for t in trees}
+        load = [os.getloadavg()]
+        for r in range(a.rounds):
+            order = list(trees) if r % 2 == 0 else list(trees)[::-1]  # ABBA: cancels order effects
+            for name in order:
+                folder, extra, _ = trees[name]
+                kw = {"steps": a.steps, "warmup": 2,
+                      "settings": {s: {**common, **extra, **v} for s, v in settings.items()}}
+                run = subprocess.run([sys.executable, "-c", CHILD, json.dumps(kw)], cwd=folder,
+                                     env=dict(env, PYTHONPATH=folder), capture_output=True, text=True)
+                if run.returncode != 0:
+                    last = (run.stderr.strip().splitlines() or ["(no output)"])[-1]
+                    print(f"error: tree {name} ({folder}) failed: {last}", file=sys.stderr)
+                    sys.exit(1)
+                for s, v in json.loads(run.stdout.strip().splitlines()[-1]).items():
+                    for basis in ("wall_s", "cpu_s"):
+                        times[name][s][basis] += v[basis]
+            load.append(os.getloadavg())
+    names = list(trees)
+    median = {t: {s: {b: statistics.median(v[b]) for b in v} for s, v in times[t].items()} for t in names}
+    print(f"env.step, ms per step (medians of {a.rounds} rounds x {a.steps} steps, one thread); "
+          f"load average {load[0][0]:.1f} at the start, {load[-1][0]:.1f} at the end")
+    print("trees: " + ", ".join(f"{t} = {trees[t][2]}" for t in names))
+    head = f"{'setting':22s}" + "".join(f"{t + ' wall':>14s}{t + ' cpu':>13s}" for t in names)
+    head += "".join(f"{'x ' + t + ' wall':>16s}{'cpu':>7s}" for t in names[1:])
+    print(head)
+    for s in settings:
+        row = f"{s:22s}" + "".join(f"{median[t][s]['wall_s'] * 1e3:14.1f}{median[t][s]['cpu_s'] * 1e3:13.1f}" for t in names)
+        for t in names[1:]:
+            row += f"{median[names[0]][s]['wall_s'] / median[t][s]['wall_s']:16.2f}"
+            row += f"{median[names[0]][s]['cpu_s'] / median[t][s]['cpu_s']:7.2f}"
+        print(row)
+    print(f"x T = the first tree's median time / T's (the speed-up of T)")
+    if a.out:
+        os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
+        with open(a.out, "w") as f:
+            json.dump({"trees": {t: list(v) for t, v in trees.items()}, "rounds": a.rounds, "steps": a.steps,
+                       "load_average": load, "times": times, "median": median}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -459,3 +459,59 @@ def test_every_function_accepts_extra_leading_batch_dims(device):
     d00, a00 = physics.bs_geometry(uav[1, 2], bs, broadside, 20.0, 10.0)
     torch.testing.assert_close(d00, distance[1, 2])
     torch.testing.assert_close(a00, angle[1, 2])
+
+
+# ------------------------------------------------- served columns (the env's kernels)
+def random_links(seed, batch, num_bs, k, nt, dtype, colocated=False):
+    """Random channels [batch, NB, K, Nt], random association (scenario 0: every UAV on BS 0) and
+    the equal power split; colocated: UAV 1 has UAV 0's channels exactly, at every BS."""
+    g = torch.Generator().manual_seed(seed)
+    h = torch.complex(torch.randn(batch, num_bs, k, nt, generator=g, dtype=dtype), torch.randn(batch, num_bs, k, nt, generator=g, dtype=dtype))
+    if colocated:
+        h[:, :, 1] = h[:, :, 0]
+    serving = torch.randint(0, num_bs, (batch, k), generator=g)
+    serving[0] = 0
+    return h, serving, physics.power_allocation_w(serving, 20.0).to(dtype)
+
+
+@pytest.mark.parametrize("num_bs", [1, 2, 3])
+def test_served_gram_is_the_serving_bs_column_of_the_full_gram(num_bs):
+    """S[k, j] = G[s(j), k, j], for any window width from the most UAVs a BS serves up to K."""
+    h, serving, _ = random_links(0, 6, num_bs, 7, 12, torch.float64)
+    full = physics.gram_matrices(h)  # [B, NB, K, K]
+    expected = torch.gather(full, 1, serving[:, None, None, :].expand(-1, 1, 7, -1))[:, 0]
+    least = physics.served_width(serving, num_bs)
+    assert least == 7  # scenario 0 has every UAV on BS 0
+    for width in (least, 7):
+        got = physics.served_gram(h, serving, physics.served_columns(serving, num_bs, width))
+        np.testing.assert_allclose(got.numpy(), expected.numpy(), rtol=0, atol=1e-12 * full.abs().max().item())
+    # a batch where no BS serves more than 4 of the 7: the narrower window gives the same columns
+    narrow = (torch.arange(7) % num_bs).expand(6, -1).contiguous()
+    width = physics.served_width(narrow, num_bs)
+    assert width == {1: 7, 2: 4, 3: 3}[num_bs]
+    got = physics.served_gram(h, narrow, physics.served_columns(narrow, num_bs, width))
+    expected = torch.gather(full, 1, narrow[:, None, None, :].expand(-1, 1, 7, -1))[:, 0]
+    np.testing.assert_allclose(got.numpy(), expected.numpy(), rtol=0, atol=1e-12 * full.abs().max().item())
+
+
+@pytest.mark.parametrize("beamformer", ["mrt", "zf", "rzf"])
+@pytest.mark.parametrize("colocated", [False, True])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_served_kernels_equal_the_per_bs_kernels(beamformer, colocated, dtype):
+    """The env's kernels (served columns, one inverse per scenario for ZF / RZF) give the received
+    power of precoded_gains + received_power_matrix_w on the full per-BS Gram, to float rounding;
+    with two UAVs on one spot (a singular Gram) too, in float32, the env's precision (ZF's sqrt(eps)
+    loading). In float64 ZF does not see that Gram as singular: both answers are then rounding
+    noise amplified by a condition number of 1 / eps, and only finiteness is promised."""
+    h, serving, power = random_links(1, 16, 2, 8, 32, dtype, colocated)
+    alpha = 0.3 / power  # [B, K], RZF only: 1e-3 of the Gram's diagonal (2 Nt)
+    per_bs = physics.precoded_gains(physics.gram_matrices(h), serving, beamformer, alpha[:, None] if beamformer == "rzf" else 0.0)
+    expected = physics.received_power_matrix_w(per_bs, serving, power)
+    served = physics.served_precoded_gains(physics.served_gram(h, serving), serving, beamformer, alpha if beamformer == "rzf" else 0.0)
+    got = physics.served_received_power_w(served, power)
+    assert torch.isfinite(got).all() and got.shape == expected.shape
+    if colocated and dtype == torch.float64 and beamformer == "zf":
+        return
+    scale = expected.amax((-2, -1), keepdim=True)  # each scenario's strongest beam
+    tol = 1e-5 if dtype == torch.float32 else 1e-10
+    assert ((got - expected).abs() <= tol * scale).all()

@@ -105,24 +105,37 @@ def _split_antennas(num_antennas: int) -> tuple[int, int]:
     return num_antennas // n_inner, n_inner
 
 
+def _powers(z: torch.Tensor, n: int) -> torch.Tensor:
+    """z^0, z^1, ..., z^(n-1) of complex z [N]: [n, N], by doubling (z^(m + i) = z^m z^i), so that
+    only complex products are needed, laid out over the long axis N."""
+    out = torch.empty(n, *z.shape, dtype=z.dtype, device=z.device)
+    out[0] = 1.0
+    step, m = z, 1  # step = z^m
+    while m < n:
+        k = min(m, n - m)
+        torch.mul(out[:k], step, out=out[m : m + k])
+        step, m = step * step, m + k
+    return out
+
+
 def synthesize_channel(
     coef: torch.Tensor, angle_rad: torch.Tensor, num_antennas: int, spacing_wl: float = 0.5
 ) -> torch.Tensor:
     """h_n = sum_p coef_p exp(-j 2 pi (d/lambda) n sin(phi_p)): [..., P] x2 -> complex [..., Nt].
 
-    Equals sqrt(Nt) * sum_p coef_p a(phi_p). The antenna index n = n_inner * a + c factorises the
-    exponential, so each path needs n_outer + n_inner real cos/sin pairs instead of Nt complex
-    exponentials, and the sum over paths becomes one small batched complex matmul.
+    Equals sqrt(Nt) * sum_p coef_p a(phi_p). With z_p = exp(j theta_p), theta_p = -2 pi (d/lambda)
+    sin(phi_p), h_n = sum_p coef_p z_p^n, and the antenna index n = n_inner * a + c factorises the
+    power: z^n = (z^n_inner)^a z^c. So each path needs one cos/sin pair and n_outer + n_inner complex
+    products (``_powers``; float32 rounding like the phases n theta it replaces), and the sum over
+    paths becomes one small batched complex matmul.
     """
     n_outer, n_inner = _split_antennas(num_antennas)
-    dev, dt = angle_rad.device, angle_rad.dtype
     theta = (-2.0 * math.pi * spacing_wl) * torch.sin(angle_rad)  # [..., P]
-    idx = torch.cat([torch.arange(n_outer, device=dev, dtype=dt) * n_inner, torch.arange(n_inner, device=dev, dtype=dt)])
-    phase = theta[..., None] * idx  # [..., P, n_outer + n_inner]
-    e = torch.complex(torch.cos(phase), torch.sin(phase))
-    outer = e[..., :n_outer] * coef[..., None]  # [..., P, n_outer]
-    h = outer.transpose(-1, -2) @ e[..., n_outer:]  # [..., n_outer, n_inner]
-    return h.reshape(*h.shape[:-2], num_antennas)
+    z = torch.polar(torch.ones_like(theta), theta).reshape(-1)  # [N], N = prod(...) P
+    inner = _powers(z, n_inner)  # [n_inner, N]
+    outer = _powers(inner[-1] * z, n_outer) * coef.reshape(-1)  # [n_outer, N]: (z^n_inner)^a coef
+    h = outer.T.reshape(*theta.shape, n_outer).transpose(-1, -2) @ inner.T.reshape(*theta.shape, n_inner)
+    return h.reshape(*h.shape[:-2], num_antennas)  # [..., n_outer, n_inner] -> [..., Nt]
 
 
 def rician_channel(

@@ -85,6 +85,90 @@ def received_power_matrix_w(precoded: torch.Tensor, serving: torch.Tensor, power
     return torch.gather(gain_sq, -3, index).squeeze(-3) * power_w.unsqueeze(-2)
 
 
+def served_width(serving: torch.Tensor, num_bs: int) -> int:
+    """The most UAVs any BS serves in the batch (serving [..., K] long): the column count
+    ``served_gram`` needs. A host sync: on CUDA K is returned instead (no saving, no sync)."""
+    if serving.is_cuda:
+        return serving.shape[-1]
+    return int(torch.nn.functional.one_hot(serving, num_bs).sum(-2).max())
+
+
+def served_columns(serving: torch.Tensor, num_bs: int, width: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Which channels ``served_gram`` multiplies: serving [..., K] long -> (cols [..., NB, width], the
+    UAVs whose channel BS b multiplies its K channels with, its own UAVs among them; slot [..., K],
+    the row b width + i of UAV j's products). width >= the most UAVs one BS serves (default
+    ``served_width``)."""
+    k = serving.shape[-1]
+    width = served_width(serving, num_bs) if width is None else width
+    order = torch.argsort(serving, dim=-1, stable=True)  # [..., K]: the UAVs of BS 0 first, then BS 1, ...
+    count = torch.nn.functional.one_hot(serving, num_bs).sum(-2)  # [..., NB]
+    start = (torch.cumsum(count, -1) - count).clamp(max=k - width)  # each BS's window of the order
+    slots = start[..., None] + torch.arange(width, device=serving.device)  # [..., NB, width]
+    cols = torch.gather(order, -1, slots.flatten(-2)).unflatten(-1, (num_bs, width))
+    rank = torch.argsort(order, dim=-1)  # position of each UAV in the order
+    return cols, serving * width + rank - torch.gather(start, -1, serving)
+
+
+def served_gram(h: torch.Tensor, serving: torch.Tensor, columns: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+    """The served columns of each BS's Gram: S[..., k, j] = h_{s(j),k}^H h_{s(j),j}, s = serving.
+
+    h: complex [..., NB, K, Nt]; serving: [..., K] long -> complex [..., K, K]. Each BS multiplies its
+    K channels with only ``width`` of them (``served_columns``, computed here unless given): K x width
+    inner products per BS instead of the K x K of ``gram_matrices``.
+    """
+    num_bs, k, nt = h.shape[-3:]
+    cols, slot = served_columns(serving, num_bs) if columns is None else columns
+    dev, width = h.device, cols.shape[-1]
+    first_row = torch.arange(cols[..., 0].numel(), device=dev).reshape(cols.shape[:-1])[..., None] * k
+    chosen = h.reshape(-1, nt).index_select(0, (first_row + cols).reshape(-1)).reshape(*cols.shape, nt)
+    part = chosen @ h.conj().transpose(-1, -2)  # [..., NB, width, K]: row (b, i) = (h_{b,k}^H h_{b,cols_i})_k
+    first_slot = torch.arange(slot[..., 0].numel(), device=dev).reshape(slot.shape[:-1])[..., None] * (num_bs * width)
+    served_t = part.reshape(-1, k).index_select(0, (first_slot + slot).reshape(-1))  # row j: column j of S
+    return served_t.reshape(*h.shape[:-3], k, k).transpose(-1, -2)
+
+
+def served_precoded_gains(
+    gram_served: torch.Tensor, serving: torch.Tensor, beamformer: str, regularisation: torch.Tensor | float = 0.0
+) -> torch.Tensor:
+    """Y[..., k, j] = h_{s(j),k}^H w_j, w_j the unit-norm precoder of UAV j at its BS s(j): what
+    ``precoded_gains`` gives at b = s(j), from the served columns ``served_gram`` [..., K, K].
+
+    ZF / RZF: the BSs' restricted Gram matrices are disjoint blocks of one K x K matrix (UAV pairs
+    of the same BS), so one inverse per scenario serves all BSs. ``regularisation`` (alpha, RZF)
+    broadcasts against [..., K] (UAV k's value at its own BS).
+    """
+    if beamformer == "mrt":
+        diag = torch.diagonal(gram_served, dim1=-2, dim2=-1).real  # |h_{s(j),j}|^2, [..., K]
+        return gram_served * torch.rsqrt(diag.clamp_min(torch.finfo(diag.dtype).tiny)).unsqueeze(-2)
+    if beamformer not in ("zf", "rzf"):
+        raise ValueError(f"beamformer={beamformer!r}: allowed values are {BEAMFORMERS}")
+    real = gram_served.real.dtype
+    same = (serving.unsqueeze(-1) == serving.unsqueeze(-2)).to(real)  # [..., K, K]: UAVs of one BS
+    if beamformer == "zf":  # as precoded_gains: the normalised Gram, loaded by eps (sqrt(eps) if singular)
+        scale = torch.rsqrt(torch.diagonal(gram_served, dim1=-2, dim2=-1).real.clamp_min(torch.finfo(real).tiny))
+        outer = scale.unsqueeze(-1) * scale.unsqueeze(-2)
+        correlation = gram_served * outer * same
+        eye = torch.eye(same.shape[-1], dtype=real, device=same.device)
+        eps = torch.finfo(real).eps
+        q, info = torch.linalg.inv_ex(correlation + eye * eps)
+        if bool((info != 0).any()):
+            q = torch.linalg.inv(correlation + eye * eps**0.5)
+        q = q * outer * same
+    else:
+        alpha = torch.as_tensor(regularisation, dtype=real, device=same.device).expand(serving.shape)
+        q = torch.linalg.inv(gram_served * same + torch.diag_embed(alpha)) * same
+    y = gram_served @ q  # [..., K, K]: h_{s(j),k}^H (unnormalised w_j)
+    norm_sq = (q.conj() * y).sum(-2).real  # |w_j|^2
+    return y * torch.rsqrt(norm_sq.clamp_min(torch.finfo(norm_sq.dtype).tiny)).unsqueeze(-2)
+
+
+def served_received_power_w(precoded_served: torch.Tensor, power_w: torch.Tensor) -> torch.Tensor:
+    """R[..., k, j] = p_j |h_{s(j),k}^H w_j|^2 in watts from ``served_precoded_gains`` [..., K, K]
+    (the same matrix as ``received_power_matrix_w``)."""
+    gain_sq = precoded_served.real.square() + precoded_served.imag.square()
+    return gain_sq * power_w.unsqueeze(-2)
+
+
 def sinr(received_w: torch.Tensor, noise_w: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """SINR of every UAV from R [..., K, K]: returns (sinr, signal_w, interference_w), each [..., K].
 
