@@ -1,0 +1,187 @@
+"""The team navigator's networks: the UAVs see each other and point at where to go.
+
+Inputs are the team observation of ``envs.goals`` (one hall per scenario, one token per UAV):
+    team_map  [.., 13, G, G]  -> 2 convolutions (3x3) -> the features of every zone; gathered at the
+                                 C target cells and joined with team_cells [.., C, 3] -> cell tokens [.., C, D]
+    team_obs  [.., K, 11]     -> MLP -> UAV tokens [.., K, D]
+    UAV tokens: self-attention over the team, cross-attention to the cell tokens, self-attention again
+    logits [.., K, C + 1]: pointer logits (UAV query . cell key / sqrt(D)) plus a learned function of
+                           the flight time to the cell and the time left; the last entry, stay, from
+                           the UAV token.
+Nothing depends on K, on the floor plan or on G (a checkpoint runs at any team size and hall);
+the network is permutation-equivariant in the UAVs except through the decoding rank, an input.
+``TeamCritic`` shares the encoder's shape (its own weights) and pools it into one team value [.., 1].
+
+``ExclusiveCategorical`` decodes the UAVs one after another in the order of their rank (MAT-style):
+a cell taken by an earlier UAV is masked for the later ones (stay is never taken), so two UAVs in
+one spot are sent to different cells. Its log-probability of a joint goal is computed for all UAVs
+at once (the cells taken before each UAV follow from the goals and the ranks).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import distributions as D
+from torch import nn
+
+from uav_torchrl.envs.goals import CELL_FEATURES, MAP_CHANNELS, UAV_FEATURES, target_zones
+
+__all__ = ["TeamEncoder", "TeamActor", "TeamCritic", "ExclusiveCategorical"]
+
+
+class _CrossBlock(nn.Module):
+    """Pre-norm cross-attention from queries [N, K, D] to memory [N, C, D], then a feed-forward layer."""
+
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.norm_q, self.norm_m, self.norm_ff = nn.LayerNorm(dim), nn.LayerNorm(dim), nn.LayerNorm(dim)
+        self.attn = nn.MultiheadAttention(dim, heads, batch_first=True)
+        self.ff = nn.Sequential(nn.Linear(dim, 2 * dim), nn.ReLU(), nn.Linear(2 * dim, dim))
+
+    def forward(self, query: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
+        mem = self.norm_m(memory)
+        query = query + self.attn(self.norm_q(query), mem, mem, need_weights=False)[0]
+        return query + self.ff(self.norm_ff(query))
+
+
+def _self_block(dim: int, heads: int) -> nn.TransformerEncoderLayer:
+    return nn.TransformerEncoderLayer(dim, heads, 2 * dim, dropout=0.0, batch_first=True, norm_first=True)
+
+
+class TeamEncoder(nn.Module):
+    """UAV tokens [N, K, D] and cell tokens [N, C, D] from the team observation (module docstring).
+
+    attention=False drops the self- and cross-attention (each UAV sees only its own token and the
+    cells through the pointer): the ablation without team attention.
+    """
+
+    def __init__(self, dim: int = 64, heads: int = 4, conv_channels: int = 16, cell_stride: int = 2,
+                 attention: bool = True) -> None:
+        super().__init__()
+        self.cell_stride, self.attention = int(cell_stride), bool(attention)
+        c = conv_channels
+        self.conv = nn.Sequential(
+            nn.Conv2d(MAP_CHANNELS, c, 3, padding=1), nn.ReLU(),
+            nn.Conv2d(c, c, 3, padding=1), nn.ReLU(),
+        )
+        self.cell_in = nn.Sequential(nn.Linear(c + CELL_FEATURES, dim), nn.ReLU(), nn.Linear(dim, dim))
+        self.uav_in = nn.Sequential(nn.Linear(UAV_FEATURES, dim), nn.ReLU(), nn.Linear(dim, dim))
+        if self.attention:
+            self.team1 = _self_block(dim, heads)
+            self.cross = _CrossBlock(dim, heads)
+            self.team2 = _self_block(dim, heads)
+
+    def forward(self, team_map, team_cells, team_obs) -> tuple[torch.Tensor, torch.Tensor]:
+        lead = team_obs.shape[:-2]
+        n = lead.numel()
+        g = team_map.shape[-1]
+        zone_features = self.conv(team_map.reshape(n, *team_map.shape[-3:])).flatten(2)  # [N, c, M]
+        cells = target_zones(g, self.cell_stride).to(team_map.device)
+        cell = torch.cat([zone_features[..., cells].transpose(1, 2), team_cells.reshape(n, *team_cells.shape[-2:])], -1)
+        cell = self.cell_in(cell)  # [N, C, D]
+        uav = self.uav_in(team_obs.reshape(n, *team_obs.shape[-2:]))  # [N, K, D]
+        if self.attention:
+            uav = self.team2(self.cross(self.team1(uav), cell))
+        return uav.reshape(*lead, *uav.shape[-2:]), cell.reshape(*lead, *cell.shape[-2:])
+
+
+class TeamActor(nn.Module):
+    """Goal logits [.., K, C + 1] (masked with goal_mask [.., K, C + 1]: -inf where not allowed)."""
+
+    def __init__(self, dim: int = 64, heads: int = 4, conv_channels: int = 16, cell_stride: int = 2,
+                 attention: bool = True) -> None:
+        super().__init__()
+        self.encoder = TeamEncoder(dim, heads, conv_channels, cell_stride, attention)
+        self.query, self.key = nn.Linear(dim, dim), nn.Linear(dim, dim)
+        self.time = nn.Sequential(nn.Linear(3, 16), nn.ReLU(), nn.Linear(16, 1))
+        self.stay = nn.Linear(dim, 1)
+        self.scale = dim**-0.5
+
+    def forward(self, team_map, team_cells, team_obs, travel, goal_mask) -> torch.Tensor:
+        uav, cell = self.encoder(team_map, team_cells, team_obs)
+        pointer = torch.einsum("...kd,...cd->...kc", self.query(uav), self.key(cell)) * self.scale  # [.., K, C]
+        t_frac = team_obs[..., 4:5].expand_as(travel)  # t / T
+        left = (1.0 - t_frac - travel).clamp_min(0.0)  # share of the episode left after arriving
+        pointer = pointer + self.time(torch.stack([travel, left, t_frac], -1)).squeeze(-1)
+        logits = torch.cat([pointer, self.stay(uav)], -1)
+        return logits.masked_fill(~goal_mask, float("-inf"))
+
+
+class TeamCritic(nn.Module):
+    """The team's value [.., 1] (a centralised critic: it sees every UAV and the whole hall)."""
+
+    def __init__(self, dim: int = 64, heads: int = 4, conv_channels: int = 16, cell_stride: int = 2,
+                 attention: bool = True) -> None:
+        super().__init__()
+        self.encoder = TeamEncoder(dim, heads, conv_channels, cell_stride, attention)
+        self.head = nn.Sequential(nn.Linear(3 * dim + 1, dim), nn.ReLU(), nn.Linear(dim, 1))
+
+    def forward(self, team_map, team_cells, team_obs) -> torch.Tensor:
+        uav, cell = self.encoder(team_map, team_cells, team_obs)
+        t_frac = team_obs[..., :1, 4]  # [.., 1]
+        pooled = torch.cat([uav.mean(-2), uav.amax(-2), cell.mean(-2), t_frac], -1)
+        return self.head(pooled)
+
+
+class ExclusiveCategorical(D.Distribution):
+    """Joint goals of a team, decoded one UAV after another by rank; taken cells masked for later UAVs.
+
+    logits [.., K, C + 1] (-inf where not allowed; the last entry, stay, always allowed), rank [.., K]
+    (lower first). ``log_prob(goal [.., K])`` -> [.., K]: each UAV's log-probability given the cells
+    taken by the UAVs before it; their sum is the joint log-probability. ``sample()`` draws, ``mode``
+    (= ``deterministic_sample``) takes each UAV's best remaining cell.
+    """
+
+    arg_constraints: dict = {}
+    has_rsample = False
+
+    def __init__(self, logits: torch.Tensor, rank: torch.Tensor, validate_args: bool | None = None) -> None:
+        self.logits = logits
+        self.rank = rank
+        super().__init__(batch_shape=logits.shape[:-1], validate_args=False)
+
+    def _taken_before(self, goal: torch.Tensor) -> torch.Tensor:
+        """[.., K, C + 1] bool: the cells the UAVs decoded before each UAV chose (stay excluded)."""
+        n = self.logits.shape[-1]
+        chosen = torch.nn.functional.one_hot(goal, n).to(self.logits.dtype)
+        chosen[..., -1] = 0.0
+        before = (self.rank[..., None, :] < self.rank[..., :, None]).to(self.logits.dtype)  # [.., k, j]: j before k
+        return (before @ chosen) > 0
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        value = value.long()
+        logits = self.logits.masked_fill(self._taken_before(value), float("-inf"))
+        return torch.log_softmax(logits, -1).gather(-1, value[..., None]).squeeze(-1)
+
+    def _decode(self, greedy: bool) -> torch.Tensor:
+        logits = self.logits
+        k, n = logits.shape[-2], logits.shape[-1]
+        order = self.rank.argsort(-1)  # [.., K]
+        taken = torch.zeros(*logits.shape[:-2], n, dtype=torch.bool, device=logits.device)
+        goal = torch.empty(logits.shape[:-1], dtype=torch.long, device=logits.device)
+        for i in range(k):
+            uav = order[..., i : i + 1]  # [.., 1]
+            row = logits.gather(-2, uav[..., None].expand(*uav.shape, n)).squeeze(-2).masked_fill(taken, float("-inf"))
+            pick = row.argmax(-1) if greedy else D.Categorical(logits=row).sample()
+            goal.scatter_(-1, uav, pick[..., None])
+            taken.scatter_(-1, pick[..., None], True)
+            taken[..., -1] = False
+        return goal
+
+    def sample(self, sample_shape=torch.Size()) -> torch.Tensor:
+        if sample_shape != torch.Size():
+            raise ValueError("ExclusiveCategorical draws one joint goal at a time")
+        return self._decode(greedy=False)
+
+    @property
+    def mode(self) -> torch.Tensor:
+        return self._decode(greedy=True)
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        return self.mode
+
+    def entropy(self) -> torch.Tensor:
+        """Each UAV's entropy before exclusion [.., K] (an upper bound of its entropy given the others)."""
+        p_log = torch.log_softmax(self.logits, -1)
+        return -(p_log.exp() * p_log.nan_to_num(neginf=0.0)).sum(-1)

@@ -1,0 +1,95 @@
+"""Warm start of the team navigator: imitate the breeder GA's targets before reinforcement learning.
+
+The GA (``baselines.evolutionary.evolve_targets``) plans a target zone per UAV from the take-off
+positions. ``planner_cells`` snaps each target to the nearest target cell by flight distance (a cell
+another UAV already holds goes to the next nearest free one), ``imitation_data`` flies those goals
+through ``GoalActions`` and records every decision's team observation with the GA's cell as the
+label, and ``imitate`` fits the actor to them by maximum likelihood under the same one-after-another
+decoding the policy uses (teacher forcing: each UAV's label given the labels of the UAVs before it).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+from tqdm import tqdm
+
+from uav_torchrl.baselines.common import UNREACHABLE
+from uav_torchrl.baselines.evolutionary import evolve_targets
+from uav_torchrl.envs.goals import GOAL_KEY, GoalGrid
+from uav_torchrl.models.team import ExclusiveCategorical
+
+LABEL_KEY = ("agents", "goal_label")
+
+
+def planner_cells(target_zone: torch.Tensor, grid: GoalGrid, plan_index: torch.Tensor | None = None) -> torch.Tensor:
+    """Target zones [B, K] -> distinct target cells [B, K] (nearest by zone hops, then by distance)."""
+    graph = grid.graph.for_plans(plan_index) if grid.graph.stacked else grid.graph
+    hops = graph.hops[graph.index(target_zone)][..., grid.cell_zone]  # [B, K, C]
+    centres = graph.centres_m
+    gap = torch.linalg.vector_norm(centres[target_zone][..., None, :] - centres[grid.cell_zone], dim=-1)
+    cost = torch.where(hops < 0.5 * UNREACHABLE, hops * graph.zone_m + 1e-3 * gap, torch.full_like(hops, UNREACHABLE))
+    b, k, _ = cost.shape
+    taken = torch.zeros(b, grid.num_cells, dtype=torch.bool, device=cost.device)
+    cells = torch.empty(b, k, dtype=torch.long, device=cost.device)
+    for i in range(k):
+        pick = cost[:, i].masked_fill(taken, float("inf")).argmin(-1)
+        cells[:, i] = pick
+        taken[torch.arange(b), pick] = True
+    return cells
+
+
+@torch.no_grad()
+def imitation_data(env, num_decisions: int, generator: torch.Generator, progress: bool = False) -> TensorDict:
+    """Fly the GA's goals in a TransformedEnv(UAVNavigationEnv, GoalActions) for ``num_decisions``
+    decisions (episodes back to back): [N] TensorDict of the actor's inputs with the GA's cell
+    (LABEL_KEY) at every decision."""
+    transform = env.transform
+    grid = transform.grid
+    td = env.reset()
+    records, goals = [], None
+    bar = tqdm(total=num_decisions, desc="imitation data (GA plans)", unit="decision", disable=not progress)
+    while sum(r.batch_size[0] for r in records) < num_decisions:
+        if goals is None:
+            plan = td.get("plan_index", None)
+            graph = grid.graph.for_plans(plan) if grid.graph.stacked else grid.graph
+            genes, _ = evolve_targets(td.get(("agents", "position_m")), graph, grid.config, generator)
+            goals = planner_cells(graph.zone_index(genes), grid, plan)
+        td.set(GOAL_KEY, goals)
+        td.set(LABEL_KEY, goals)
+        records.append(td.exclude("next").clone())
+        bar.update(td.batch_size[0])
+        td = env.step(td)["next"]
+        if bool(td.get("done").any()):
+            td = env.reset()
+            goals = None
+    bar.close()
+    return torch.cat(records)[:num_decisions]
+
+
+def imitation_loss(actor, batch: TensorDict) -> torch.Tensor:
+    """Mean negative log-likelihood per UAV of the labels under the actor's exclusive decoding."""
+    module = actor.module[0] if hasattr(actor, "module") else actor
+    logits = module(batch.clone(False)).get(("agents", "goal_logits"))
+    dist = ExclusiveCategorical(logits, batch.get(("agents", "rank")))
+    return -dist.log_prob(batch.get(LABEL_KEY)).mean()
+
+
+def imitate(actor, data: TensorDict, epochs: int, batch_size: int, lr: float, generator: torch.Generator,
+            progress: bool = False) -> list[float]:
+    """Fit the actor to ``data`` (imitation_data) with Adam; returns the mean loss of each epoch."""
+    optimizer = torch.optim.Adam(actor.parameters(), lr=lr)
+    history = []
+    n = data.batch_size[0]
+    for _ in tqdm(range(epochs), desc="imitation (GA targets)", disable=not progress):
+        order = torch.randperm(n, generator=generator)
+        losses = []
+        for start in range(0, n, batch_size):
+            loss = imitation_loss(actor, data[order[start:start + batch_size]])
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(actor.parameters(), 1.0)
+            optimizer.step()
+            losses.append(float(loss))
+        history.append(sum(losses) / len(losses))
+    return history
