@@ -22,8 +22,8 @@ The team observation (``team_observation``), all of it independent of K and of t
   x and y;
 - "team_cells" [B, C, 3]: per target cell, the never-covered and the not-yet-covered (1 - F_m / t)
   zones a UAV there would cover, and its link probability;
-- ("agents", "team_obs") [B, K, 11]: x, y, link (SINR scaled), link up, t / T, distance flown,
-  decoding rank, the current goal's x and y, goal = stay, at the goal;
+- ("agents", "team_obs") [B, K, 12]: x, y, link (SINR scaled), link up, t / T, distance flown,
+  decoding rank, the current goal's x and y, goal = stay, at the goal, the coverage range (zones / 10);
 - ("agents", "travel") [B, K, C]: slots to fly to each cell / T (shortest path);
 - ("agents", "goal_mask") [B, K, C + 1]: reachable cells, and stay (always);
 - ("agents", "rank") [B, K]: a fresh uniform draw per decision; the policy decodes the UAVs in
@@ -51,7 +51,8 @@ ACTION_KEY = ("agents", "action")
 POSITION_KEY = ("agents", "position_m")
 MAP_CHANNELS = 13
 CELL_FEATURES = 3
-UAV_FEATURES = 11
+UAV_FEATURES = 12
+RADIUS_SCALE = 10.0  # team_obs[..., 11] = coverage range in zone widths / RADIUS_SCALE
 TEAM_KEYS = ("team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask"),
              ("agents", "rank"))
 
@@ -133,14 +134,16 @@ class TeamTracker:
         self.steps[mask] = 0.0
         self.goal[mask] = self.grid.num_cells
 
-    def observe(self, position_m: torch.Tensor, sinr_db: torch.Tensor, plan_index: torch.Tensor | None) -> None:
-        """Count one slot: positions [B, K, 2] and SINRs [B, K] dB after the slot's move."""
+    def observe(self, position_m: torch.Tensor, sinr_db: torch.Tensor, plan_index: torch.Tensor | None) -> torch.Tensor:
+        """Count one slot: positions [B, K, 2] and SINRs [B, K] dB after the slot's move. Returns each
+        UAV's marginal contribution [B, K]: the share of the zones that it alone covers in this slot."""
         c = self.grid.config
         link_ok = sinr_db >= c.sinr_threshold_db
-        covered, _ = covered_zones(position_m, link_ok, self.grid.coverage, share=False, plan_index=plan_index)
+        covered, marginal = covered_zones(position_m, link_ok, self.grid.coverage, plan_index=plan_index, marginal=True)
         self.covered_now = covered.float()
         self.covered_count += self.covered_now
         self.steps += 1.0
+        return marginal / c.num_zones
 
 
 def team_observation(tracker: TeamTracker, position_m: torch.Tensor, sinr_db: torch.Tensor,
@@ -197,6 +200,7 @@ def team_observation(tracker: TeamTracker, position_m: torch.Tensor, sinr_db: to
         ((sinr_db - c.sinr_threshold_db) / 30.0).clamp(-1.0, 1.0), (sinr_db >= c.sinr_threshold_db).float(),
         t_frac.expand(b, k), distance_m / (steps * c.step_length_m), rank,
         goal_xy[..., 0], goal_xy[..., 1], (~heading).float(), at_goal.float(),
+        torch.full_like(rank, c.coverage_range_m / c.zone_m / RADIUS_SCALE),
     ], -1)
     return {"team_map": team_map, "team_cells": team_cells, "agents/team_obs": uav, "agents/travel": travel,
             "agents/goal_mask": mask, "agents/rank": rank}
@@ -277,21 +281,19 @@ class GoalActions(Transform):
         return graph.for_plans(_plan(td)) if graph.stacked else graph
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        parent = self.parent
+        parent, plan, graph = self.parent, _plan(tensordict), self._graph(tensordict)
         coverage = next_tensordict.get("coverage").clone()
+        marginal = self.tracker.observe(next_tensordict.get(POSITION_KEY), next_tensordict.get(("agents", "sinr_db")), plan)
         slots = 1
-        self.tracker.observe(next_tensordict.get(POSITION_KEY), next_tensordict.get(("agents", "sinr_db")), _plan(tensordict))
-        graph = self._graph(tensordict)
         while slots < self.decision_every and not bool(next_tensordict.get("done").any()):
             moves = goal_moves(next_tensordict.get(POSITION_KEY), self.tracker.goal, self.grid, graph)
             next_tensordict = parent._step(tensordict.set(ACTION_KEY, moves))
-            self.tracker.observe(next_tensordict.get(POSITION_KEY), next_tensordict.get(("agents", "sinr_db")),
-                                 _plan(tensordict))
+            marginal = marginal + self.tracker.observe(next_tensordict.get(POSITION_KEY),
+                                                       next_tensordict.get(("agents", "sinr_db")), plan)
             coverage = coverage + next_tensordict.get("coverage")
             slots += 1
-        reward = coverage / slots
-        next_tensordict.set("reward", reward)
-        next_tensordict.set(("agents", "reward"), reward[:, None, :].expand(*self.tracker.goal.shape, 1).clone())
+        next_tensordict.set("reward", coverage / slots)
+        next_tensordict.set(("agents", "reward"), (marginal / slots)[..., None])
         done = next_tensordict.get("done")
         next_tensordict.set("terminated", done.clone())
         next_tensordict.set(("agents", "terminated"), next_tensordict.get(("agents", "done")).clone())

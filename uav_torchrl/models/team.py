@@ -10,11 +10,13 @@ Inputs are the team observation of ``envs.goals`` (one hall per scenario, one to
                            the UAV token.
 Nothing depends on K, on the floor plan or on G (a checkpoint runs at any team size and hall);
 the network is permutation-equivariant in the UAVs except through the decoding rank, an input.
-``TeamCritic`` shares the encoder's shape (its own weights) and pools it into one team value [.., 1].
+``TeamCritic`` shares the encoder's shape (its own weights) and gives each UAV a value [.., K, 1] from
+its token, the pooled team and the hall (a centralised critic).
 
 ``ExclusiveCategorical`` decodes the UAVs one after another in the order of their rank (MAT-style):
 a cell taken by an earlier UAV is masked for the later ones (stay is never taken), so two UAVs in
-one spot are sent to different cells. Its log-probability of a joint goal is computed for all UAVs
+one spot are sent to different cells, and each later UAV's cells lose value by how much their
+coverage disks overlap the cells already taken (a learned repulsion per UAV). Its log-probability of a joint goal is computed for all UAVs
 at once (the cells taken before each UAV follow from the goals and the ranks).
 """
 
@@ -24,7 +26,9 @@ import torch
 from torch import distributions as D
 from torch import nn
 
-from uav_torchrl.envs.goals import CELL_FEATURES, MAP_CHANNELS, UAV_FEATURES, target_zones
+import math
+
+from uav_torchrl.envs.goals import CELL_FEATURES, MAP_CHANNELS, RADIUS_SCALE, UAV_FEATURES, target_zones
 
 __all__ = ["TeamEncoder", "TeamActor", "TeamCritic", "ExclusiveCategorical"]
 
@@ -85,8 +89,18 @@ class TeamEncoder(nn.Module):
         return uav.reshape(*lead, *uav.shape[-2:]), cell.reshape(*lead, *cell.shape[-2:])
 
 
+def disk_overlap(cell_xy: torch.Tensor, radius: float) -> torch.Tensor:
+    """Share of a coverage disk of ``radius`` that a disk of the same radius at another cell covers
+    too (the lens area / the disk area, walls ignored): cell_xy [C, 2] -> [C, C], 1 on the diagonal."""
+    d = torch.cdist(cell_xy, cell_xy)
+    x = (d / (2.0 * radius)).clamp(max=1.0)
+    return (2.0 / math.pi) * (torch.acos(x) - x * torch.sqrt((1.0 - x * x).clamp_min(0.0)))
+
+
 class TeamActor(nn.Module):
-    """Goal logits [.., K, C + 1] (masked with goal_mask [.., K, C + 1]: -inf where not allowed)."""
+    """Goal logits [.., K, C + 1] (-inf where goal_mask [.., K, C + 1] forbids) and each UAV's
+    repulsion [.., K, 1] >= 0: how much a cell's logit drops per unit of its disk's overlap with the
+    cells the UAVs before it took (``ExclusiveCategorical``; ``kernel()`` gives that overlap)."""
 
     def __init__(self, dim: int = 64, heads: int = 4, conv_channels: int = 16, cell_stride: int = 2,
                  attention: bool = True) -> None:
@@ -95,77 +109,103 @@ class TeamActor(nn.Module):
         self.query, self.key = nn.Linear(dim, dim), nn.Linear(dim, dim)
         self.time = nn.Sequential(nn.Linear(3, 16), nn.ReLU(), nn.Linear(16, 1))
         self.stay = nn.Linear(dim, 1)
+        self.repulsion = nn.Linear(dim, 1)
         self.scale = dim**-0.5
+        self._kernel_key, self._kernel = None, None
 
-    def forward(self, team_map, team_cells, team_obs, travel, goal_mask) -> torch.Tensor:
+    def forward(self, team_map, team_cells, team_obs, travel, goal_mask) -> tuple[torch.Tensor, torch.Tensor]:
         uav, cell = self.encoder(team_map, team_cells, team_obs)
         pointer = torch.einsum("...kd,...cd->...kc", self.query(uav), self.key(cell)) * self.scale  # [.., K, C]
         t_frac = team_obs[..., 4:5].expand_as(travel)  # t / T
         left = (1.0 - t_frac - travel).clamp_min(0.0)  # share of the episode left after arriving
         pointer = pointer + self.time(torch.stack([travel, left, t_frac], -1)).squeeze(-1)
-        logits = torch.cat([pointer, self.stay(uav)], -1)
-        return logits.masked_fill(~goal_mask, float("-inf"))
+        logits = torch.cat([pointer, self.stay(uav)], -1).masked_fill(~goal_mask, float("-inf"))
+        self._remember_kernel(team_map.shape[-1], float(team_obs.reshape(-1, team_obs.shape[-1])[0, 11]) * RADIUS_SCALE)
+        return logits, nn.functional.softplus(self.repulsion(uav))
+
+    def _remember_kernel(self, grid_size: int, radius_zones: float) -> None:
+        key = (grid_size, round(radius_zones, 6))
+        if key != self._kernel_key:
+            zones = target_zones(grid_size, self.encoder.cell_stride)
+            xy = torch.stack([zones % grid_size, zones // grid_size], -1).float()
+            self._kernel_key, self._kernel = key, disk_overlap(xy, radius_zones)
+
+    def kernel(self) -> torch.Tensor:
+        """The disk overlap [C, C] between the target cells of the last forward's hall and range."""
+        return self._kernel
 
 
 class TeamCritic(nn.Module):
-    """The team's value [.., 1] (a centralised critic: it sees every UAV and the whole hall)."""
+    """Each UAV's value [.., K, 1], centralised: from its token, the pooled team and the whole hall."""
 
     def __init__(self, dim: int = 64, heads: int = 4, conv_channels: int = 16, cell_stride: int = 2,
                  attention: bool = True) -> None:
         super().__init__()
         self.encoder = TeamEncoder(dim, heads, conv_channels, cell_stride, attention)
-        self.head = nn.Sequential(nn.Linear(3 * dim + 1, dim), nn.ReLU(), nn.Linear(dim, 1))
+        self.head = nn.Sequential(nn.Linear(4 * dim + 1, dim), nn.ReLU(), nn.Linear(dim, 1))
 
     def forward(self, team_map, team_cells, team_obs) -> torch.Tensor:
         uav, cell = self.encoder(team_map, team_cells, team_obs)
-        t_frac = team_obs[..., :1, 4]  # [.., 1]
-        pooled = torch.cat([uav.mean(-2), uav.amax(-2), cell.mean(-2), t_frac], -1)
-        return self.head(pooled)
+        k = uav.shape[-2]
+        pooled = torch.cat([uav.mean(-2), uav.amax(-2), cell.mean(-2)], -1)[..., None, :].expand(*uav.shape[:-2], k, -1)
+        return self.head(torch.cat([uav, pooled, team_obs[..., 4:5]], -1))
 
 
 class ExclusiveCategorical(D.Distribution):
     """Joint goals of a team, decoded one UAV after another by rank; taken cells masked for later UAVs.
 
     logits [.., K, C + 1] (-inf where not allowed; the last entry, stay, always allowed), rank [.., K]
-    (lower first). ``log_prob(goal [.., K])`` -> [.., K]: each UAV's log-probability given the cells
-    taken by the UAVs before it; their sum is the joint log-probability. ``sample()`` draws, ``mode``
-    (= ``deterministic_sample``) takes each UAV's best remaining cell.
+    (lower first); with ``repulsion`` [.., K, 1] and ``kernel`` (a callable returning the cells'
+    overlap [C, C]) each UAV's cell logits drop by repulsion x the summed overlap with the cells the
+    UAVs before it took. ``log_prob(goal [.., K])`` -> [.., K]: each UAV's log-probability given the
+    UAVs before it; their sum is the joint one. ``sample()`` draws, ``mode`` (= ``deterministic_sample``)
+    takes each UAV's best cell in turn.
     """
 
     arg_constraints: dict = {}
     has_rsample = False
 
-    def __init__(self, logits: torch.Tensor, rank: torch.Tensor, validate_args: bool | None = None) -> None:
-        self.logits = logits
-        self.rank = rank
+    def __init__(self, logits: torch.Tensor, rank: torch.Tensor, repulsion: torch.Tensor | None = None,
+                 kernel=None, validate_args: bool | None = None) -> None:
+        self.logits, self.rank, self.repulsion = logits, rank, repulsion
+        self.overlap = None if repulsion is None or kernel is None else kernel().to(logits)
         super().__init__(batch_shape=logits.shape[:-1], validate_args=False)
 
+    def _adjusted(self, taken: torch.Tensor, logits: torch.Tensor, repulsion) -> torch.Tensor:
+        """logits [.., C + 1] after the cells in ``taken`` [.., C + 1] (float 0 / 1) were chosen."""
+        if self.overlap is not None:
+            penalty = taken[..., :-1] @ self.overlap  # [.., C]
+            logits = torch.cat([logits[..., :-1] - repulsion * penalty, logits[..., -1:]], -1)
+        return logits.masked_fill(taken > 0, float("-inf"))
+
     def _taken_before(self, goal: torch.Tensor) -> torch.Tensor:
-        """[.., K, C + 1] bool: the cells the UAVs decoded before each UAV chose (stay excluded)."""
+        """[.., K, C + 1] float 0 / 1: the cells the UAVs decoded before each UAV chose (stay excluded)."""
         n = self.logits.shape[-1]
         chosen = torch.nn.functional.one_hot(goal, n).to(self.logits.dtype)
         chosen[..., -1] = 0.0
         before = (self.rank[..., None, :] < self.rank[..., :, None]).to(self.logits.dtype)  # [.., k, j]: j before k
-        return (before @ chosen) > 0
+        return (before @ chosen).clamp_max(1.0)
 
     def log_prob(self, value: torch.Tensor) -> torch.Tensor:
         value = value.long()
-        logits = self.logits.masked_fill(self._taken_before(value), float("-inf"))
+        logits = self._adjusted(self._taken_before(value), self.logits, self.repulsion)
         return torch.log_softmax(logits, -1).gather(-1, value[..., None]).squeeze(-1)
 
     def _decode(self, greedy: bool) -> torch.Tensor:
         logits = self.logits
         k, n = logits.shape[-2], logits.shape[-1]
         order = self.rank.argsort(-1)  # [.., K]
-        taken = torch.zeros(*logits.shape[:-2], n, dtype=torch.bool, device=logits.device)
+        taken = torch.zeros(*logits.shape[:-2], n, dtype=logits.dtype, device=logits.device)
         goal = torch.empty(logits.shape[:-1], dtype=torch.long, device=logits.device)
         for i in range(k):
             uav = order[..., i : i + 1]  # [.., 1]
-            row = logits.gather(-2, uav[..., None].expand(*uav.shape, n)).squeeze(-2).masked_fill(taken, float("-inf"))
+            row = logits.gather(-2, uav[..., None].expand(*uav.shape, n)).squeeze(-2)
+            rep = None if self.repulsion is None else self.repulsion.gather(-2, uav[..., None]).squeeze(-2)
+            row = self._adjusted(taken, row, rep)
             pick = row.argmax(-1) if greedy else D.Categorical(logits=row).sample()
             goal.scatter_(-1, uav, pick[..., None])
-            taken.scatter_(-1, pick[..., None], True)
-            taken[..., -1] = False
+            taken.scatter_(-1, pick[..., None], 1.0)
+            taken[..., -1] = 0.0
         return goal
 
     def sample(self, sample_shape=torch.Size()) -> torch.Tensor:

@@ -22,7 +22,8 @@ from typing import Any, Callable
 
 from tensordict.nn import TensorDictModule
 from torchrl.modules import QMixer, VDNMixer
-from torchrl.objectives import DQNLoss, LossModule, ValueEstimators
+from torchrl.objectives import ClipPPOLoss, DQNLoss, LossModule, ValueEstimators
+from torchrl.objectives.value import GAE
 from torchrl.objectives.multiagent import QMixerLoss
 
 __all__ = ["LOSSES", "LossEntry", "register_loss", "make_loss", "available_losses", "import_object"]
@@ -144,3 +145,21 @@ register_loss("double_dqn", lambda actor, env, **kw: _dqn(actor, env, **{**kw, "
 register_loss("dueling_dqn", _dqn, dueling=True)
 register_loss("vdn", lambda actor, env, **kw: _mixer(actor, env, mixer="vdn", **kw), team_reward=True)
 register_loss("qmix", lambda actor, env, **kw: _mixer(actor, env, mixer="qmix", **kw), team_reward=True)
+
+
+def _mappo(actor, critic, *, clip_epsilon: float, entropy_coef: float, critic_coef: float, gamma: float,
+           lmbda: float, **_: Any):
+    """MAPPO's parts: ClipPPOLoss on per-UAV advantages and values (under "agents") and the GAE that
+    computes them (per UAV: each UAV's reward, done and centralised value)."""
+    agent = lambda name: ("agents", name)  # noqa: E731
+    loss = ClipPPOLoss(actor, critic, clip_epsilon=float(clip_epsilon), entropy_coeff=float(entropy_coef),
+                       critic_coeff=float(critic_coef), loss_critic_type="smooth_l1", normalize_advantage=True)
+    keys = dict(advantage=agent("advantage"), value_target=agent("value_target"), value=agent("state_value"))
+    loss.set_keys(action=agent("goal"), sample_log_prob=agent("goal_log_prob"), **keys)
+    gae = GAE(gamma=float(gamma), lmbda=float(lmbda), value_network=critic, average_gae=False)
+    gae.set_keys(reward=agent("reward"), done=agent("done"), terminated=agent("terminated"), **keys)
+    return loss, gae
+
+
+# build(actor, critic, **cfg.loss) -> (ClipPPOLoss, GAE), trained by the PPO loop over goal actions
+register_loss("mappo", _mappo, loop="uav_torchrl.training.ppo:train_ppo")

@@ -124,7 +124,7 @@ def make_env(
     return TransformedEnv(env, Compose(*transforms))
 
 
-MODELS = ("paper", "navigator")
+MODELS = ("paper", "navigator", "team")
 MASK_KEY = ("agents", "action_mask")
 # What the navigator reads of each UAV: fine view, coarse view, scalars.
 NAVIGATOR_KEYS = [("agents", "view"), ("agents", "view_coarse"), ("agents", "observation")]

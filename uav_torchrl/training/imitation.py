@@ -16,8 +16,7 @@ from tqdm import tqdm
 
 from uav_torchrl.baselines.common import UNREACHABLE
 from uav_torchrl.baselines.evolutionary import evolve_targets
-from uav_torchrl.envs.goals import GOAL_KEY, GoalGrid
-from uav_torchrl.models.team import ExclusiveCategorical
+from uav_torchrl.envs.goals import GOAL_KEY, TEAM_KEYS, GoalGrid
 
 LABEL_KEY = ("agents", "goal_label")
 
@@ -57,7 +56,7 @@ def imitation_data(env, num_decisions: int, generator: torch.Generator, progress
             goals = planner_cells(graph.zone_index(genes), grid, plan)
         td.set(GOAL_KEY, goals)
         td.set(LABEL_KEY, goals)
-        records.append(td.exclude("next").clone())
+        records.append(td.select(*TEAM_KEYS, LABEL_KEY).clone())
         bar.update(td.batch_size[0])
         td = env.step(td)["next"]
         if bool(td.get("done").any()):
@@ -69,9 +68,7 @@ def imitation_data(env, num_decisions: int, generator: torch.Generator, progress
 
 def imitation_loss(actor, batch: TensorDict) -> torch.Tensor:
     """Mean negative log-likelihood per UAV of the labels under the actor's exclusive decoding."""
-    module = actor.module[0] if hasattr(actor, "module") else actor
-    logits = module(batch.clone(False)).get(("agents", "goal_logits"))
-    dist = ExclusiveCategorical(logits, batch.get(("agents", "rank")))
+    dist = actor.get_dist(batch.clone(False))
     return -dist.log_prob(batch.get(LABEL_KEY)).mean()
 
 

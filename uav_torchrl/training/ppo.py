@@ -12,31 +12,39 @@ Frames are scenario-slots, as in the DQN loop: one decision is ``team.decision_e
 
 from __future__ import annotations
 
-import os
 import time
+from functools import partial
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModule
 from torchrl._utils import timeit
+from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.envs import TransformedEnv
 from torchrl.modules import ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
-from tqdm import tqdm
 
 from uav_torchrl.envs import UAVNavigationEnv
 from uav_torchrl.envs.goals import GOAL_KEY, GoalActions, GoalPolicy
 from uav_torchrl.models.team import ExclusiveCategorical, TeamActor, TeamCritic
+from uav_torchrl.objectives import get_loss_entry
+from uav_torchrl.training import builders as B
+from uav_torchrl.training.phases import (
+    RunCounters, StopSignals, finish_run, log_metrics, make_run_logger, next_multiple, positive_int, progress_bar,
+    run_record, select_best, start_run, stopped_in_training, validate_and_select, validate_common, write_checkpoint,
+)
 
 ACTOR_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask")]
 CRITIC_KEYS = ["team_map", "team_cells", ("agents", "team_obs")]
 LOG_PROB_KEY = ("agents", "goal_log_prob")
 TEAM_DEFAULTS = {"decision_every": 10, "cell_stride": 2, "dim": 64, "heads": 4, "conv_channels": 16,
                  "attention": True}
+CREDITS = ("marginal", "team")
 
 
 def team_settings(model_cfg: dict) -> dict:
@@ -48,17 +56,19 @@ def make_team_actor(settings: dict) -> ProbabilisticActor:
     """The goal policy: TeamActor logits -> ExclusiveCategorical -> ("agents", "goal") and its log-prob."""
     net = TeamActor(settings["dim"], settings["heads"], settings["conv_channels"], settings["cell_stride"],
                     settings["attention"])
-    module = TensorDictModule(net, in_keys=ACTOR_KEYS, out_keys=[("agents", "goal_logits")])
+    module = TensorDictModule(net, in_keys=ACTOR_KEYS, out_keys=[("agents", "goal_logits"), ("agents", "repulsion")])
     return ProbabilisticActor(
-        module, in_keys={"logits": ("agents", "goal_logits"), "rank": ("agents", "rank")}, out_keys=[GOAL_KEY],
-        distribution_class=ExclusiveCategorical, return_log_prob=True, log_prob_key=LOG_PROB_KEY,
+        module, in_keys={"logits": ("agents", "goal_logits"), "rank": ("agents", "rank"),
+                         "repulsion": ("agents", "repulsion")}, out_keys=[GOAL_KEY],
+        distribution_class=partial(ExclusiveCategorical, kernel=net.kernel), return_log_prob=True,
+        log_prob_key=LOG_PROB_KEY,
     )
 
 
 def make_team_critic(settings: dict) -> ValueOperator:
     net = TeamCritic(settings["dim"], settings["heads"], settings["conv_channels"], settings["cell_stride"],
                      settings["attention"])
-    return ValueOperator(net, in_keys=CRITIC_KEYS, out_keys=["state_value"])
+    return ValueOperator(net, in_keys=CRITIC_KEYS, out_keys=[("agents", "state_value")])
 
 
 def make_team_env(config, num_envs: int, seed: int, settings: dict, device: str = "cpu") -> TransformedEnv:
@@ -75,23 +85,12 @@ def team_policy(actor: ProbabilisticActor, config, settings: dict, device: str =
     return GoalPolicy(actor, template, settings["decision_every"], settings["cell_stride"])
 
 
-def make_ppo_loss(actor, critic, loss_cfg) -> tuple[ClipPPOLoss, GAE]:
-    """ClipPPOLoss on the team advantage shared by the UAVs, and the GAE that computes it."""
-    loss = ClipPPOLoss(
-        actor, critic, clip_epsilon=float(loss_cfg.clip_epsilon), entropy_coeff=float(loss_cfg.entropy_coef),
-        critic_coeff=float(loss_cfg.critic_coef), loss_critic_type="smooth_l1", normalize_advantage=True,
-    )
-    loss.set_keys(action=GOAL_KEY, sample_log_prob=LOG_PROB_KEY, advantage=("agents", "advantage"),
-                  value="state_value", value_target="value_target")
-    gae = GAE(gamma=float(loss_cfg.gamma), lmbda=float(loss_cfg.lmbda), value_network=critic, average_gae=False)
-    return loss, gae
-
-
-def share_advantage(data) -> None:
-    """The team advantage [.., 1] of GAE to every UAV: ("agents", "advantage") [.., K, 1]."""
-    k = data.get(("agents", "goal")).shape[-1]
-    adv = data.get("advantage")
-    data.set(("agents", "advantage"), adv.unsqueeze(-2).expand(*adv.shape[:-1], k, 1))
+def assign_credit(data, credit: str) -> None:
+    """("agents", "reward") for GAE: each UAV's marginal contribution (as GoalActions writes it) or,
+    for credit="team", the team's reward shared by all UAVs."""
+    if credit == "team":
+        reward = data.get(("next", "reward"))
+        data.set(("next", "agents", "reward"), reward.unsqueeze(-2).expand_as(data.get(("next", "agents", "reward"))).clone())
 
 
 def ppo_update(loss: ClipPPOLoss, optimizer, rb: ReplayBuffer, epochs: int, max_grad_norm: float) -> dict:
@@ -99,13 +98,217 @@ def ppo_update(loss: ClipPPOLoss, optimizer, rb: ReplayBuffer, epochs: int, max_
     terms: dict[str, list[float]] = {}
     for _ in range(epochs):
         for minibatch in rb:
-            out = loss(minibatch)
-            total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-            optimizer.zero_grad(set_to_none=True)
-            total.backward()
-            grad = torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
-            optimizer.step()
+            with timeit("update"):
+                out = loss(minibatch)
+                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                optimizer.zero_grad(set_to_none=True)
+                total.backward()
+                grad = torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+                optimizer.step()
             for name in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "clip_fraction", "kl_approx"):
-                terms.setdefault(name, []).append(float(out[name]))
+                terms.setdefault(name, []).append(float(out[name].detach()))
             terms.setdefault("grad_norm", []).append(float(grad))
     return {k: sum(v) / len(v) for k, v in terms.items()}
+
+
+# ------------------------------------------------------------------ set-up
+def validate_ppo(cfg: DictConfig) -> None:
+    """The common checks, then MAPPO's: one-line ValueErrors naming the key, before anything runs."""
+    validate_common(cfg)
+    env_config = B.make_env_config(cfg.env)
+    if env_config.action_mode != "discrete":
+        raise ValueError(f"env.action_mode={env_config.action_mode!r}: goal actions fly discrete moves; use discrete")
+    model = cfg.get("model") or {}
+    if model.get("name") != "team":
+        raise ValueError(f"model.name={model.get('name')!r}: loss=mappo trains the team navigator (model=team)")
+    s = team_settings(model)
+    for key in ("decision_every", "cell_stride", "dim", "heads", "conv_channels"):
+        positive_int(f"model.{key}", s[key])
+    if s["dim"] % s["heads"]:
+        raise ValueError(f"model.dim={s['dim']}: must be a multiple of model.heads={s['heads']}")
+    if model.get("credit", "marginal") not in CREDITS:
+        raise ValueError(f"model.credit={model.get('credit')!r}: allowed values are {', '.join(CREDITS)}")
+    c, steps = cfg.collector, env_config.episode_steps
+    if c.frames_per_batch % (c.num_envs * s["decision_every"]):
+        raise ValueError(f"collector.frames_per_batch={c.frames_per_batch}: must be a multiple of collector.num_envs x "
+                         f"model.decision_every = {c.num_envs * s['decision_every']} (frames are scenario-slots)")
+    if steps % s["decision_every"]:
+        raise ValueError(f"model.decision_every={s['decision_every']}: must divide env.episode_steps={steps}")
+    for key in ("epochs", "minibatch_size"):
+        positive_int(f"loss.{key}", cfg.loss[key])
+    for key in ("clip_epsilon", "entropy_coef", "critic_coef", "gamma", "lmbda"):
+        value = cfg.loss[key]
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:
+            raise ValueError(f"loss.{key}={value!r}: must be a number >= 0")
+    warm = cfg.get("warm_start") or {}
+    if not isinstance(warm.get("decisions", 0), int) or warm.get("decisions", 0) < 0:
+        raise ValueError(f"warm_start.decisions={warm.get('decisions')!r}: must be an integer >= 0 (0: no warm start)")
+
+
+@dataclass
+class PPOParts:
+    """Everything build_ppo makes (TorchRL parts), passed to the phases below."""
+
+    env_config: Any
+    eval_config: Any
+    settings: dict
+    env: TransformedEnv
+    actor: ProbabilisticActor
+    critic: ValueOperator
+    collector: Collector
+    rb: ReplayBuffer
+    loss: ClipPPOLoss
+    gae: GAE
+    optimizer: torch.optim.Optimizer
+    policy: GoalPolicy
+    model_record: dict
+
+
+def build_ppo(cfg: DictConfig) -> PPOParts:
+    """The decision env, actor, critic, collector, on-policy buffer, loss and optimizer of cfg."""
+    c, device = cfg.collector, cfg.device
+    env_config = B.make_env_config(cfg.env)
+    settings = team_settings(OmegaConf.to_container(cfg.model, resolve=True))
+    env = make_team_env(env_config, c.num_envs, cfg.seed, settings, device)
+    actor, critic = make_team_actor(settings).to(device), make_team_critic(settings).to(device)
+    decisions_per_batch = c.frames_per_batch // settings["decision_every"]
+    collector = Collector(env, actor, frames_per_batch=decisions_per_batch,
+                          total_frames=-(-c.total_frames // settings["decision_every"]), device=device,
+                          auto_register_policy_transforms=False)
+    rb = ReplayBuffer(storage=LazyTensorStorage(decisions_per_batch, device=device),
+                      sampler=SamplerWithoutReplacement(), batch_size=int(cfg.loss.minibatch_size))
+    loss, gae = get_loss_entry(cfg.loss.name).build(actor, critic, **cfg.loss)
+    optimizer = torch.optim.Adam(loss.parameters(), lr=float(cfg.optim.lr))
+    eval_config = env_config.replace(**dict(cfg.eval.get("env") or {}))
+    return PPOParts(env_config, eval_config, settings, env, actor, critic, collector, rb, loss, gae, optimizer,
+                    team_policy(actor, eval_config, settings, device), {"name": "team", **settings})
+
+
+def warm_start(p: PPOParts, cfg: DictConfig, progress: bool) -> dict:
+    """warm_start.*: imitate the GA's targets (training/imitation.py) before PPO; returns its log."""
+    from uav_torchrl.training.imitation import imitate, imitation_data
+
+    w = cfg.warm_start
+    generator = torch.Generator().manual_seed(int(cfg.seed))
+    started = time.perf_counter()
+    env = make_team_env(p.env_config, cfg.collector.num_envs, cfg.seed + 7919, p.settings, cfg.device)
+    data = imitation_data(env, int(w.decisions), generator, progress=progress)
+    losses = imitate(p.actor, data, int(w.epochs), int(w.batch_size), float(w.lr), generator, progress=progress)
+    return {"decisions": int(w.decisions), "loss_per_epoch": losses, "time_s": time.perf_counter() - started}
+
+
+# ------------------------------------------------------------------ collect, update, checkpoint
+def advantages(p: PPOParts, data, credit: str):
+    """GAE (per UAV) on a batch [num_envs, decisions]; returns it flat for the on-policy buffer."""
+    assign_credit(data, credit)
+    with torch.no_grad(), timeit("gae"):
+        p.gae(data)
+    return data.reshape(-1)
+
+
+def batch_metrics(data, terms: dict, counters: RunCounters, decision_every: int) -> dict[str, float]:
+    nxt = data["next"]
+    done = nxt["done"].squeeze(-1)
+    metrics = {f"train/{k}": v for k, v in terms.items()}
+    metrics.update({"train/coverage": nxt["coverage"].mean().item(), "train/updates": counters.updates,
+                    "train/frames_per_s": counters.frames_per_s()})
+    if done.any():
+        metrics["train/episode_coverage_score"] = nxt["coverage_score"][done].mean().item()
+        counters.history["train"].append({"frames": counters.frames,
+                                          "coverage_score": metrics["train/episode_coverage_score"]})
+    return metrics
+
+
+def ppo_checkpoint(p: PPOParts, run_dir: str, record: dict, counters: RunCounters) -> None:
+    write_checkpoint(run_dir, record, counters, {
+        "model": p.actor.state_dict(), "critic": p.critic.state_dict(), "optimizer": p.optimizer.state_dict(),
+    })
+
+
+def restore_ppo(p: PPOParts, resume: dict) -> None:
+    """Weights, optimizer and RNG of a checkpoint (the collector starts fresh episodes: resume is
+    not bit-exact for this loop, each batch being whole episodes)."""
+    p.actor.load_state_dict(resume["model"])
+    p.critic.load_state_dict(resume["critic"])
+    p.optimizer.load_state_dict(resume["optimizer"])
+    torch.set_rng_state(resume["rng"]["torch"])
+
+
+# ------------------------------------------------------------------ the loop
+def train_ppo(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = None, progress: bool = True) -> dict:
+    """MAPPO over goal actions (module docstring); metrics as the DQN loop's."""
+    validate_ppo(cfg)
+    resume = start_run(cfg, run_dir)
+    p = build_ppo(cfg)
+    counters = RunCounters.resumed(resume)
+    warm = None
+    if resume is not None:
+        restore_ppo(p, resume)
+    elif int((cfg.get("warm_start") or {}).get("decisions", 0)) > 0:
+        warm = warm_start(p, cfg, progress)
+        p.collector.update_policy_weights_()
+    logger = make_run_logger(cfg, run_dir)
+    record = run_record(cfg, p.env_config, p.model_record)
+    credit = cfg.model.get("credit", "marginal")
+    every = p.settings["decision_every"]
+    eval_seeds = [cfg.eval.seed_offset + i for i in range(cfg.eval.num_seeds)]
+    next_eval = next_multiple(counters.frames, cfg.eval.every_frames)
+    next_ckpt = next_multiple(counters.frames, cfg.checkpoint.every_frames)
+    total_frames = p.collector.total_frames * every
+    stop = StopSignals()
+    bar, quiet_bar = progress_bar(total_frames, counters.frames, progress)
+    timeit.erase()
+    batches, batches_this_call, counters.started = iter(p.collector), 0, time.perf_counter()
+    try:
+        while counters.frames < total_frames:
+            with timeit("collect"):
+                data = next(batches)
+            counters.frames += data.numel() * every
+            counters.batches += 1
+            batches_this_call += 1
+            p.rb.extend(advantages(p, data, credit))
+            terms = ppo_update(p.loss, p.optimizer, p.rb, int(cfg.loss.epochs), float(cfg.optim.max_grad_norm))
+            counters.updates += int(cfg.loss.epochs) * len(p.rb) // int(cfg.loss.minibatch_size)
+            p.collector.update_policy_weights_()
+            with timeit("log"):
+                metrics = batch_metrics(data, terms, counters, every)
+                if counters.frames >= next_eval or counters.frames >= total_frames:
+                    p.actor.eval()
+                    validate_and_select(p.policy, p.eval_config, eval_seeds, cfg.device, counters.frames, metrics,
+                                        counters, p.actor if cfg.eval.get("keep_best", False) else None)
+                    p.actor.train()
+                    next_eval += cfg.eval.every_frames
+                log_metrics(logger, metrics, counters.frames)
+                bar.update(data.numel() * every)
+                bar.set_postfix({k.split("/")[1][:8]: f"{v:.3f}" for k, v in metrics.items()
+                                 if k in ("train/coverage", "train/entropy", "eval/coverage_score")})
+            interrupted = stop.requested or (stop_after_batches is not None and batches_this_call >= stop_after_batches)
+            if counters.frames >= next_ckpt or interrupted:
+                ppo_checkpoint(p, run_dir, record, counters)
+                next_ckpt = next_multiple(counters.frames, cfg.checkpoint.every_frames)
+            if interrupted:
+                bar.close()
+                p.collector.shutdown()
+                return stopped_in_training(stop, run_dir, counters.frames, total_frames, logger)
+        train_time_s = counters.train_time_s()
+        ppo_checkpoint(p, run_dir, record, counters)
+        p.collector.shutdown()
+    except BaseException:
+        stop.restore()
+        raise
+    finally:
+        bar.close()
+        quiet_bar.close()
+    run_info = {"frames": counters.frames, "updates": counters.updates, "train_time_s": train_time_s,
+                "loss": cfg.loss.name, "decisions": counters.frames // every}
+    if warm is not None:
+        run_info["warm_start"] = warm
+    if counters.best is not None:
+        run_info["selected"] = select_best(counters.best, p.actor, record, "model", run_dir)
+    p.actor.eval()
+    return finish_run(
+        p.policy, p.eval_config, cfg, cfg.device, run_dir, logger, counters.history, run_info=run_info,
+        title=f"team navigator (MAPPO, goal actions), K={p.env_config.num_uavs}",
+        logged=("coverage_score", "fairness", "mean_sinr_db", "episode_reward", "crash_rate"), signals=stop,
+    )
+

@@ -1,0 +1,47 @@
+# @package _global_
+# The team navigator (models/team.py, envs/goals.py, training/ppo.py): each UAV is given a goal, a
+# target cell of the hall or "stay", flown along the zone graph's shortest path; the UAVs see each other
+# (self-attention) and the hall (cross-attention to its cells) and point at their cells, decoded one
+# after another (a cell taken is masked for the next UAVs). Trained with MAPPO (loss=mappo), after
+# imitating the breeder GA's targets (warm_start). One checkpoint serves any K and any floor plan.
+defaults:
+  - override /loss: mappo
+
+model:
+  name: team
+  decision_every: 10       # slots per decision (the policy decides again every 10 s)
+  cell_stride: 2           # target cells: every 2nd zone row and column (16 x 16 = 256 cells of the 32 x 32 grid)
+  dim: 64                  # token width
+  heads: 4
+  conv_channels: 16        # the hall's zone map: 2 convolutions (3x3) of this width
+  attention: true          # false: no self- or cross-attention (the ablation)
+  credit: marginal         # each UAV's reward: its marginal coverage (difference reward), or team (the team's, shared)
+
+warm_start:                # imitate the breeder GA's targets before PPO (training/imitation.py)
+  decisions: 2560          # GA-labelled decisions (0: no warm start; 20 per episode)
+  epochs: 10
+  batch_size: 64
+  lr: 0.001
+
+collector:
+  num_envs: 16
+  frames_per_batch: 3200   # scenario-slots: 16 scenarios x one 200-slot episode (20 decisions each)
+  total_frames: 320000     # 100 batches
+  learning_starts: 0
+
+optim:
+  lr: 0.0003
+  max_grad_norm: 1.0
+
+eval:                      # validation seeds (400000 + i), keep the best; test: the baselines' seeds 100000-100004
+  every_frames: 32000
+  num_seeds: 4
+  seed_offset: 400000
+  keep_best: true
+  final_episodes: 5
+  final_seed_offset: 100000
+  env:
+    start: above_bs
+
+checkpoint:
+  every_frames: 32000
