@@ -367,7 +367,7 @@ class GoalPolicy(TensorDictModuleBase):
             rank = torch.rand((b, k), generator=self._rng, device=pos.device)
             obs = team_observation(self.tracker, pos, td.get(("agents", "sinr_db")), td.get(("agents", "distance_m")),
                                    plan, rank)
-            sub = td.empty()
+            sub = td.select(POSITION_KEY, *(["plan_index"] if plan is not None else [])).clone(False)
             for name, value in obs.items():
                 sub.set(_key(name), value)
             goal = self.goal_policy(sub).get(GOAL_KEY).long()

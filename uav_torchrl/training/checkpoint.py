@@ -62,7 +62,8 @@ def load_policy(checkpoint_path: str, env) -> TensorDictModule:
     "action_value" and "chosen_action_value"); it is in eval mode with gradients off. A
     checkpoint whose env config has another number of UAVs, actions or observation mode raises
     a one-line ValueError. A navigator checkpoint (model=navigator) loads into an env with any
-    num_uavs and floorplan whose views have the shapes it was trained on.
+    num_uavs and floorplan whose views have the shapes it was trained on. A team navigator
+    checkpoint (model=team) returns a ``GoalPolicy`` that writes moves on any discrete-action env.
     """
     from uav_torchrl.training.builders import make_actor, make_qnet, model_name, navigator_shapes
 
@@ -70,6 +71,10 @@ def load_policy(checkpoint_path: str, env) -> TensorDictModule:
     base = getattr(env, "base_env", env)
     config = base.config
     model_cfg = {"name": "paper", **ckpt["model_cfg"]}
+    if model_cfg["name"] == "team":  # goals turned into moves inside: any K, floor plan and observation mode
+        from uav_torchrl.training.ppo import load_team_policy
+
+        return load_team_policy(ckpt, base, checkpoint_path)
     if model_name(model_cfg) == "navigator":
         # the shared per-UAV network: any num_uavs, any floor plan; the inputs' shapes must agree
         check_compatible(ckpt["env_config"], config, checkpoint_path, NAVIGATOR_FIELDS)

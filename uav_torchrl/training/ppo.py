@@ -65,6 +65,19 @@ def make_team_actor(settings: dict) -> ProbabilisticActor:
     )
 
 
+def load_team_policy(ckpt: dict, env, path: str = "checkpoint") -> GoalPolicy:
+    """The greedy team navigator of a checkpoint as a move policy of ``env`` (any K, floor plan and
+    observation mode; action_mode must be discrete), in eval mode with gradients off."""
+    if env.config.action_mode != "discrete":
+        raise ValueError(f"checkpoint {path!r} is a team navigator: it flies discrete moves; "
+                         f"the env has action_mode={env.config.action_mode!r}")
+    settings = team_settings(ckpt["model_cfg"])
+    actor = make_team_actor(settings)
+    actor.load_state_dict(ckpt["model"])
+    actor.eval().requires_grad_(False)
+    return GoalPolicy(actor.to(env.device), env, settings["decision_every"], settings["cell_stride"])
+
+
 def make_team_critic(settings: dict) -> ValueOperator:
     net = TeamCritic(settings["dim"], settings["heads"], settings["conv_channels"], settings["cell_stride"],
                      settings["attention"])
