@@ -94,7 +94,8 @@ def _team_input(k: int, g: int = 8, stride: int = 2, seed: int = 0) -> dict[str,
     obs[..., 11] = 0.3
     return {"team_map": torch.rand(1, 13, g, g, generator=gen), "team_cells": torch.rand(1, c, 3, generator=gen),
             "team_obs": obs, "travel": torch.rand(1, k, c, generator=gen),
-            "goal_mask": torch.ones(1, k, c + 1, dtype=torch.bool)}
+            "goal_mask": torch.ones(1, k, c + 1, dtype=torch.bool),
+            "current_goal": torch.randint(0, c + 1, (1, k), generator=gen)}
 
 
 def test_team_actor_is_permutation_equivariant():
@@ -104,7 +105,8 @@ def test_team_actor_is_permutation_equivariant():
     perm = torch.tensor([3, 0, 5, 1, 4, 2])
     with torch.no_grad():
         logits, rep = net(**x)
-        px = {**x, "team_obs": x["team_obs"][:, perm], "travel": x["travel"][:, perm], "goal_mask": x["goal_mask"][:, perm]}
+        px = {**x, "team_obs": x["team_obs"][:, perm], "travel": x["travel"][:, perm], "goal_mask": x["goal_mask"][:, perm],
+              "current_goal": x["current_goal"][:, perm]}
         plogits, prep = net(**px)
     assert torch.allclose(plogits, logits[:, perm], atol=1e-5)
     assert torch.allclose(prep, rep[:, perm], atol=1e-6)

@@ -26,6 +26,7 @@ The team observation (``team_observation``), all of it independent of K and of t
   decoding rank, the current goal's x and y, goal = stay, at the goal, the coverage range (zones / 10);
 - ("agents", "travel") [B, K, C]: slots to fly to each cell / T (shortest path);
 - ("agents", "goal_mask") [B, K, C + 1]: reachable cells, and stay (always);
+- ("agents", "current_goal") [B, K] long: the goal each UAV flies now (C = stay);
 - ("agents", "rank") [B, K]: a fresh uniform draw per decision; the policy decodes the UAVs in
   this order (``models.team.ExclusiveCategorical``), which breaks the tie between UAVs that see
   the same thing.
@@ -54,7 +55,7 @@ CELL_FEATURES = 3
 UAV_FEATURES = 12
 RADIUS_SCALE = 10.0  # team_obs[..., 11] = coverage range in zone widths / RADIUS_SCALE
 TEAM_KEYS = ("team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask"),
-             ("agents", "rank"))
+             ("agents", "rank"), ("agents", "current_goal"))
 
 
 def target_zones(grid_size: int, cell_stride: int) -> torch.Tensor:
@@ -203,7 +204,7 @@ def team_observation(tracker: TeamTracker, position_m: torch.Tensor, sinr_db: to
         torch.full_like(rank, c.coverage_range_m / c.zone_m / RADIUS_SCALE),
     ], -1)
     return {"team_map": team_map, "team_cells": team_cells, "agents/team_obs": uav, "agents/travel": travel,
-            "agents/goal_mask": mask, "agents/rank": rank}
+            "agents/goal_mask": mask, "agents/rank": rank, "agents/current_goal": goal.clone()}
 
 
 def team_specs(config: UAVEnvConfig, num_cells: int, batch: int, device) -> dict:
@@ -216,6 +217,7 @@ def team_specs(config: UAVEnvConfig, num_cells: int, batch: int, device) -> dict
         "agents/travel": Bounded(0.0, 2.0, shape=(batch, k, num_cells), device=device),
         "agents/goal_mask": Binary(num_cells + 1, shape=(batch, k, num_cells + 1), dtype=torch.bool, device=device),
         "agents/rank": Bounded(0.0, 1.0, shape=(batch, k), device=device),
+        "agents/current_goal": Categorical(num_cells + 1, shape=(batch, k), dtype=torch.long, device=device),
     }
 
 

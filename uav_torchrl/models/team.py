@@ -6,8 +6,9 @@ Inputs are the team observation of ``envs.goals`` (one hall per scenario, one to
     team_obs  [.., K, 11]     -> MLP -> UAV tokens [.., K, D]
     UAV tokens: self-attention over the team, cross-attention to the cell tokens, self-attention again
     logits [.., K, C + 1]: pointer logits (UAV query . cell key / sqrt(D)) plus a learned function of
-                           the flight time to the cell and the time left; the last entry, stay, from
-                           the UAV token.
+                           the flight time to the cell, the time left and whether it is the UAV's
+                           current goal (keeping a goal is easy to express); the last entry, stay,
+                           from the UAV token.
 Nothing depends on K, on the floor plan or on G (a checkpoint runs at any team size and hall);
 the network is permutation-equivariant in the UAVs except through the decoding rank, an input.
 ``TeamCritic`` shares the encoder's shape (its own weights) and gives each UAV a value [.., K, 1] from
@@ -107,19 +108,22 @@ class TeamActor(nn.Module):
         super().__init__()
         self.encoder = TeamEncoder(dim, heads, conv_channels, cell_stride, attention)
         self.query, self.key = nn.Linear(dim, dim), nn.Linear(dim, dim)
-        self.time = nn.Sequential(nn.Linear(3, 16), nn.ReLU(), nn.Linear(16, 1))
+        self.time = nn.Sequential(nn.Linear(4, 16), nn.ReLU(), nn.Linear(16, 1))  # travel, time left, t / T, current goal
         self.stay = nn.Linear(dim, 1)
+        self.keep_stay = nn.Parameter(torch.zeros(1))  # the stay logit's bonus while staying
         self.repulsion = nn.Linear(dim, 1)
         self.scale = dim**-0.5
         self._kernel_key, self._kernel = None, None
 
-    def forward(self, team_map, team_cells, team_obs, travel, goal_mask) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, team_map, team_cells, team_obs, travel, goal_mask, current_goal) -> tuple[torch.Tensor, torch.Tensor]:
         uav, cell = self.encoder(team_map, team_cells, team_obs)
         pointer = torch.einsum("...kd,...cd->...kc", self.query(uav), self.key(cell)) * self.scale  # [.., K, C]
         t_frac = team_obs[..., 4:5].expand_as(travel)  # t / T
         left = (1.0 - t_frac - travel).clamp_min(0.0)  # share of the episode left after arriving
-        pointer = pointer + self.time(torch.stack([travel, left, t_frac], -1)).squeeze(-1)
-        logits = torch.cat([pointer, self.stay(uav)], -1).masked_fill(~goal_mask, float("-inf"))
+        current = nn.functional.one_hot(current_goal, travel.shape[-1] + 1).to(travel)  # [.., K, C + 1]
+        pointer = pointer + self.time(torch.stack([travel, left, t_frac, current[..., :-1]], -1)).squeeze(-1)
+        stay = self.stay(uav) + self.keep_stay * current[..., -1:]
+        logits = torch.cat([pointer, stay], -1).masked_fill(~goal_mask, float("-inf"))
         self._remember_kernel(team_map.shape[-1], float(team_obs.reshape(-1, team_obs.shape[-1])[0, 11]) * RADIUS_SCALE)
         return logits, nn.functional.softplus(self.repulsion(uav))
 

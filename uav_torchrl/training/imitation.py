@@ -39,10 +39,11 @@ def planner_cells(target_zone: torch.Tensor, grid: GoalGrid, plan_index: torch.T
 
 
 @torch.no_grad()
-def imitation_data(env, num_decisions: int, generator: torch.Generator, progress: bool = False) -> TensorDict:
+def imitation_data(env, num_decisions: int, generator: torch.Generator, progress: bool = False,
+                   per_episode: int = 3) -> TensorDict:
     """Fly the GA's goals in a TransformedEnv(UAVNavigationEnv, GoalActions) for ``num_decisions``
-    decisions (episodes back to back): [N] TensorDict of the actor's inputs with the GA's cell
-    (LABEL_KEY) at every decision."""
+    decisions, the first ``per_episode`` decisions of fresh episodes (the plan at take-off, then
+    keeping it): [N] TensorDict of the actor's inputs with the GA's cell (LABEL_KEY) as the label."""
     transform = env.transform
     grid = transform.grid
     td = env.reset()
@@ -59,7 +60,7 @@ def imitation_data(env, num_decisions: int, generator: torch.Generator, progress
         records.append(td.select(*TEAM_KEYS, LABEL_KEY).clone())
         bar.update(td.batch_size[0])
         td = env.step(td)["next"]
-        if bool(td.get("done").any()):
+        if bool(td.get("done").any()) or len(records) % per_episode == 0:
             td = env.reset()
             goals = None
     bar.close()

@@ -39,7 +39,8 @@ from uav_torchrl.training.phases import (
     run_record, select_best, start_run, stopped_in_training, validate_and_select, validate_common, write_checkpoint,
 )
 
-ACTOR_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask")]
+ACTOR_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask"),
+              ("agents", "current_goal")]
 CRITIC_KEYS = ["team_map", "team_cells", ("agents", "team_obs")]
 LOG_PROB_KEY = ("agents", "goal_log_prob")
 TEAM_DEFAULTS = {"decision_every": 10, "cell_stride": 2, "dim": 64, "heads": 4, "conv_channels": 16,
