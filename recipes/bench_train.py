@@ -2,6 +2,7 @@
 
     python recipes/bench_train.py                          # paper preset, shipped defaults, 12,800 frames
     python recipes/bench_train.py model=navigator          # the navigator's shipped training
+    python recipes/bench_train.py model=team frames=6400 -- warm_start.decisions=0   # the team navigator (MAPPO)
     python recipes/bench_train.py frames=25600 num_threads=2
     python recipes/bench_train.py --num-workers 2          # MultiSyncCollector, 2 worker processes
     python recipes/bench_train.py --device cuda --compile  # GPU end to end, compiled update
@@ -104,7 +105,10 @@ def main() -> None:
         "model": cfg.model.name,
         "budget_frames": budget,
         "projected_budget_min": round(projected / 60, 2),
-        "buffer_bytes_per_frame": round(metrics["buffer_bytes_per_frame"], 1),
+        "buffer_bytes_per_frame": round(metrics.get("buffer_bytes_per_frame", float("nan")), 1),
+        # the team navigator (model=team, loss=mappo): decisions are model.decision_every frames each
+        **({"decisions_per_s": round(learn_frames / cfg.model.decision_every / max(loop_s - warm_s, 1e-9), 1)}
+           if cfg.model.name == "team" else {}),
         "timers_s": {k: round(v, 2) for k, v in t.items()},
     }
     print(json.dumps(row, indent=2))
