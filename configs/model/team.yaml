@@ -18,8 +18,8 @@ model:
   credit: marginal         # each UAV's reward: its marginal coverage (difference reward), or team (the team's, shared)
 
 warm_start:                # imitate the breeder GA's targets before PPO (training/imitation.py)
-  decisions: 2560          # GA-labelled decisions (0: no warm start; 20 per episode)
-  epochs: 10
+  decisions: 768           # GA-labelled decisions (0: no warm start): the first 3 decisions of 256 GA-planned episodes
+  epochs: 40
   batch_size: 64
   lr: 0.001
 
@@ -30,7 +30,7 @@ collector:
   learning_starts: 0
 
 optim:
-  lr: 0.0003
+  lr: 0.0002
   max_grad_norm: 1.0
 
 eval:                      # validation seeds (400000 + i), keep the best; test: the baselines' seeds 100000-100004
