@@ -15,6 +15,7 @@ model:
   heads: 4
   conv_channels: 16        # the hall's zone map: 2 convolutions (3x3) of this width
   attention: true          # false: no self- or cross-attention (the ablation)
+  repulsion: true          # false: decoding masks taken cells only (no loss of value for overlapping disks)
   credit: marginal         # each UAV's reward: its marginal coverage (difference reward), or team (the team's, shared)
 
 warm_start:                # imitate the breeder GA's targets before PPO (training/imitation.py)

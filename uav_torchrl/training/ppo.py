@@ -30,6 +30,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from uav_torchrl.envs import UAVNavigationEnv
+from uav_torchrl.envs.shaping import mix_plan_pool
 from uav_torchrl.envs.goals import GOAL_KEY, GoalActions, GoalPolicy
 from uav_torchrl.models.team import ExclusiveCategorical, TeamActor, TeamCritic
 from uav_torchrl.objectives import get_loss_entry
@@ -44,7 +45,7 @@ ACTOR_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "trav
 CRITIC_KEYS = ["team_map", "team_cells", ("agents", "team_obs")]
 LOG_PROB_KEY = ("agents", "goal_log_prob")
 TEAM_DEFAULTS = {"decision_every": 10, "cell_stride": 2, "dim": 64, "heads": 4, "conv_channels": 16,
-                 "attention": True}
+                 "attention": True, "repulsion": True}
 CREDITS = ("marginal", "team")
 
 
@@ -61,7 +62,8 @@ def make_team_actor(settings: dict) -> ProbabilisticActor:
     return ProbabilisticActor(
         module, in_keys={"logits": ("agents", "goal_logits"), "rank": ("agents", "rank"),
                          "repulsion": ("agents", "repulsion")}, out_keys=[GOAL_KEY],
-        distribution_class=partial(ExclusiveCategorical, kernel=net.kernel), return_log_prob=True,
+        distribution_class=partial(ExclusiveCategorical, kernel=net.kernel if settings["repulsion"] else None),
+        return_log_prob=True,
         log_prob_key=LOG_PROB_KEY,
     )
 
@@ -85,9 +87,17 @@ def make_team_critic(settings: dict) -> ValueOperator:
     return ValueOperator(net, in_keys=CRITIC_KEYS, out_keys=[("agents", "state_value")])
 
 
-def make_team_env(config, num_envs: int, seed: int, settings: dict, device: str = "cpu") -> TransformedEnv:
-    """The batched env whose steps are decisions (GoalActions), seeded like every other env."""
+def make_team_env(config, num_envs: int, seed: int, settings: dict, device: str = "cpu", *,
+                  fixed_plans: tuple[str, ...] = (), fixed_plan_share: float = 0.0,
+                  random_start_fraction: float = 0.0) -> TransformedEnv:
+    """The batched env whose steps are decisions (GoalActions), seeded like every other env; the DQN
+    loop's curriculum options (a share of the generated pool replaced by fixed plans, random take-offs)."""
     base = UAVNavigationEnv(config, num_envs=num_envs, device=device, seed=seed)
+    if fixed_plan_share > 0 and fixed_plans:
+        mix_plan_pool(base, list(fixed_plans), fixed_plan_share)
+    if random_start_fraction > 0:
+        raise ValueError("curriculum.random_start_fraction: not available with model=team (the team navigator "
+                         "trains on the configured take-off)")
     transform = GoalActions(base, settings["decision_every"], settings["cell_stride"])
     transform.set_seed(seed)
     return TransformedEnv(base, transform)
@@ -176,6 +186,7 @@ class PPOParts:
     optimizer: torch.optim.Optimizer
     policy: GoalPolicy
     model_record: dict
+    plans: dict  # the curriculum's plan mix (the warm start's env gets the same)
 
 
 def build_ppo(cfg: DictConfig) -> PPOParts:
@@ -183,7 +194,11 @@ def build_ppo(cfg: DictConfig) -> PPOParts:
     c, device = cfg.collector, cfg.device
     env_config = B.make_env_config(cfg.env)
     settings = team_settings(OmegaConf.to_container(cfg.model, resolve=True))
-    env = make_team_env(env_config, c.num_envs, cfg.seed, settings, device)
+    curriculum = cfg.get("curriculum") or {}
+    plans = dict(fixed_plans=tuple(curriculum.get("fixed_plans", ()) or ()),
+                 fixed_plan_share=float(curriculum.get("fixed_plan_share", 0.0)))
+    env = make_team_env(env_config, c.num_envs, cfg.seed, settings, device, **plans,
+                        random_start_fraction=float(curriculum.get("random_start_fraction", 0.0)))
     actor, critic = make_team_actor(settings).to(device), make_team_critic(settings).to(device)
     decisions_per_batch = c.frames_per_batch // settings["decision_every"]
     collector = Collector(env, actor, frames_per_batch=decisions_per_batch,
@@ -195,7 +210,7 @@ def build_ppo(cfg: DictConfig) -> PPOParts:
     optimizer = torch.optim.Adam(loss.parameters(), lr=float(cfg.optim.lr))
     eval_config = env_config.replace(**dict(cfg.eval.get("env") or {}))
     return PPOParts(env_config, eval_config, settings, env, actor, critic, collector, rb, loss, gae, optimizer,
-                    team_policy(actor, eval_config, settings, device), {"name": "team", **settings})
+                    team_policy(actor, eval_config, settings, device), {"name": "team", **settings}, plans)
 
 
 def warm_start(p: PPOParts, cfg: DictConfig, progress: bool) -> dict:
@@ -205,7 +220,7 @@ def warm_start(p: PPOParts, cfg: DictConfig, progress: bool) -> dict:
     w = cfg.warm_start
     generator = torch.Generator().manual_seed(int(cfg.seed))
     started = time.perf_counter()
-    env = make_team_env(p.env_config, cfg.collector.num_envs, cfg.seed + 7919, p.settings, cfg.device)
+    env = make_team_env(p.env_config, cfg.collector.num_envs, cfg.seed + 7919, p.settings, cfg.device, **p.plans)
     data = imitation_data(env, int(w.decisions), generator, progress=progress)
     losses = imitate(p.actor, data, int(w.epochs), int(w.batch_size), float(w.lr), generator, progress=progress)
     return {"decisions": int(w.decisions), "loss_per_epoch": losses, "time_s": time.perf_counter() - started}
