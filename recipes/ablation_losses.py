@@ -17,6 +17,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from uav_torchrl import figures as F
+from uav_torchrl.cli import run_or_exit
 
 NAME = "ablation_losses"
 LOSS_LABELS = {"dqn": "DQN", "double_dqn": "Double DQN", "dueling_dqn": "Dueling DQN", "vdn": "VDN", "qmix": "QMIX"}
@@ -33,8 +34,7 @@ def train_curve(path: str) -> dict[int, float]:
     return {int(h["frames"]): float(h["coverage_score"]) for h in ck["history"]["train"]}
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
+def figure(cfg: DictConfig) -> None:
     start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
     given = OmegaConf.to_container(cfg.checkpoints, resolve=True) if cfg.checkpoints is not None else {}
     env_ov = [o for o in F.env_overrides(env_cfg) if not o.startswith("env.observation=")]
@@ -89,5 +89,10 @@ def main(cfg: DictConfig) -> None:
     print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
 
 
+@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_or_exit(figure, cfg)
+
+
 if __name__ == "__main__":
-    main()
+    run_or_exit(main)

@@ -15,10 +15,14 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from uav_torchrl.cli import ArgumentParser, fail, run_or_exit  # noqa: E402 (no torch: the thread variables come first)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--floorplans", nargs="+", default=["paper_hall", "generated"])
     p.add_argument("--batch-size", type=int, default=256, help="scenarios per env (B)")
     p.add_argument("--num-uavs", type=int, default=32)
@@ -31,28 +35,27 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="outputs/bench_floorplans/bench_floorplans.json")
     args = p.parse_args(argv)
-    if min(args.batch_size, args.steps, args.rounds, args.threads, args.plan_pool_size) < 1:
-        p.error("--batch-size, --steps, --rounds, --threads and --plan-pool-size must be >= 1")
+    for key in ("batch_size", "steps", "rounds", "threads", "plan_pool_size"):
+        if getattr(args, key) < 1:
+            fail(f"--{key.replace('_', '-')}", getattr(args, key), "must be >= 1")
     return args
 
 
-ARGS = parse_args()
+ARGS = run_or_exit(parse_args)
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ[_var] = str(ARGS.threads)
 
-import json  # noqa: E402
 import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import tensordict  # noqa: E402
 import torch  # noqa: E402
 import torchrl  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
+from uav_torchrl.jsonio import dump_json  # noqa: E402
 from uav_torchrl.world import generate  # noqa: E402
 
 
@@ -93,16 +96,16 @@ def main() -> None:
               f"{build_s[fp]:12.2f}")
     out = Path(ARGS.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
+    dump_json({
         "args": vars(ARGS),
         "configs": {fp: c.to_dict() for fp, c in configs.items()},
         "per_step_s": times, "median_step_s": median, "ratio_to_first": {fp: median[fp] / median[first] for fp in median},
         "env_build_s": build_s,
         "machine": {"load_average_at_end": os.getloadavg(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
                     "torch": torch.__version__, "torchrl": torchrl.__version__, "tensordict": tensordict.__version__},
-    }, indent=1))
+    }, out, indent=1)
     print(f"wrote {out}")
 
 
 if __name__ == "__main__":
-    main()
+    run_or_exit(main)

@@ -16,7 +16,6 @@ time to train the budget (default: the config's collector.total_frames) at the m
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -25,7 +24,8 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
-from uav_torchrl.cli import keyvalue_argv
+from uav_torchrl.cli import ArgumentParser, fail, keyvalue_argv, run_or_exit
+from uav_torchrl.jsonio import dump_json, jsonable
 from uav_torchrl.training import register_configs, train
 
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
@@ -41,8 +41,8 @@ def _device_name(device: str) -> str:
     return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=12_800, help="frames to run after learning starts")
     parser.add_argument("--num-threads", type=int, default=None, help="torch.set_num_threads (default: the config's)")
     parser.add_argument("--num-workers", type=int, default=None, help="collector.num_workers (default: the config's)")
@@ -52,7 +52,9 @@ def main() -> None:
                         help="frames to project the training time for (default: the config's collector.total_frames)")
     parser.add_argument("--out", default=None, help="JSON file for the row (default: outputs/bench_train/<model>_<time>.json)")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=small loss=vdn")
-    args = parser.parse_args(keyvalue_argv(sys.argv[1:], set(parser._option_string_actions)))
+    args = parser.parse_args(keyvalue_argv(sys.argv[1:] if argv is None else argv, set(parser._option_string_actions)))
+    if args.frames < 1:
+        fail("frames", args.frames, "must be >= 1")
 
     register_configs()
     with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
@@ -111,12 +113,12 @@ def main() -> None:
            if cfg.model.name == "team" else {}),
         "timers_s": {k: round(v, 2) for k, v in t.items()},
     }
-    print(json.dumps(row, indent=2))
+    print(json.dumps(jsonable(row), indent=2))
     import time
 
     out = Path(args.out or f"outputs/bench_train/{row['model']}_{time.strftime('%Y%m%d-%H%M%S')}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({**row, "overrides": args.overrides}, indent=2))
+    dump_json({**row, "overrides": args.overrides}, out)
     print(f"| {row['env']} | {row['loss']} | {row['threads']} | {row['num_workers']} | {row['device']} "
           f"| {row['num_envs']} | {fpb} | {row['updates_per_batch']} "
           f"| {row['loop_frames_per_s']} | {row['collect_frames_per_s']} | {row['updates_per_s']} | "
@@ -125,4 +127,4 @@ def main() -> None:
 
 if __name__ == "__main__":
     os.environ.setdefault("RL_WARNINGS", "False")
-    main()
+    run_or_exit(main)

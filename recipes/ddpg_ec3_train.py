@@ -11,12 +11,12 @@ Writes config.yaml, versions.json, checkpoint.pt, metrics.json, learning_curve.p
 from __future__ import annotations
 
 import os
-import sys
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
+from uav_torchrl.cli import checked_env_config, exit_on, input_errors, run_or_exit
 from uav_torchrl.ddpg.train import train
 from uav_torchrl.training import register_configs, resume_config
 from uav_torchrl.training.phases import SIGNAL_EXIT_CODES
@@ -32,10 +32,10 @@ def main(cfg: DictConfig) -> None:
             path = cfg.resume
             run_dir = path if os.path.isdir(path) else os.path.dirname(os.path.abspath(path))
             cfg = resume_config(cfg, list(HydraConfig.get().overrides.task))
+        checked_env_config(OmegaConf.to_container(cfg.env, resolve=True))  # a bad env or floor plan: refused before any file is written
         metrics = train(cfg, run_dir)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
+    except input_errors() as exc:
+        exit_on(exc)
     finally:  # on error, or when resume wrote into the checkpoint's folder, drop Hydra's empty folder
         if os.path.isdir(fresh) and not os.listdir(fresh):
             os.rmdir(fresh)
@@ -46,4 +46,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_or_exit(main)

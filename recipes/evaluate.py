@@ -18,6 +18,7 @@ import json
 import platform
 import sys
 import time
+from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
 
@@ -32,34 +33,82 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from uav_torchrl.baselines import BASELINES, coverage_upper_bound, make_baseline, solve_flight_bound  # noqa: E402
+from uav_torchrl.cli import check_options, checked_env_config, fail, integer, run_or_exit  # noqa: E402
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
-from uav_torchrl.evaluation import METRIC_LABELS, METRICS, evaluate_policy, summarize  # noqa: E402
+from uav_torchrl.evaluation import (  # noqa: E402
+    METRIC_LABELS,
+    METRICS,
+    POLICY_INPUTS,
+    evaluate_policy,
+    interval_text,
+    policy_config,
+    summarize,
+)
+from uav_torchrl.jsonio import dump_json  # noqa: E402
 from uav_torchrl.training.hydra_configs import register_configs  # noqa: E402
 
 
 LEARNED = {"dqn": "recipes/dqn_train.py", "drl_ec3": "recipes/ddpg_ec3_train.py"}
 
 
+def explicit_env_fields(overrides: Sequence[str]) -> set[str]:
+    """The env fields set one by one on the command line (``env.observation=rss``; not a preset's)."""
+    keys = (o.lstrip("+~").split("=", 1)[0] for o in overrides)
+    return {k[len("env."):] for k in keys if k.startswith("env.")}
+
+
+def checked_inputs(cfg: DictConfig, overrides: Sequence[str] = ()) -> tuple[UAVEnvConfig, list[int], dict[str, UAVEnvConfig]]:
+    """(the env config, the seeds, {policy: the env config it is evaluated in}), or a one-line
+    ValueError naming the key and the value. A learned policy runs with its checkpoint's inputs
+    (evaluation.POLICY_INPUTS) unless ``overrides`` (the command line) set them."""
+    config = checked_env_config(OmegaConf.to_container(cfg.env, resolve=True))
+    seeds = integer("seeds", cfg.seeds, 1)
+    if not 0 < float(cfg.level) < 1:
+        fail("level", cfg.level, "must lie in (0, 1)")
+    policies = list(cfg.policies)
+    allowed = sorted(set(BASELINES) | set(LEARNED))
+    if not policies:
+        fail("policies", policies, f"name at least one of {allowed}")
+    for name in policies:
+        if name not in allowed:
+            fail("policies", policies, f"unknown policy {name!r}; allowed: {allowed}")
+    check_options("upper_bound_options", OmegaConf.to_container(cfg.upper_bound_options), coverage_upper_bound)
+    check_options("flight_bound_options", OmegaConf.to_container(cfg.flight_bound_options), solve_flight_bound)
+    options = OmegaConf.to_container(cfg.baseline_options, resolve=True)
+    if not isinstance(options, dict):
+        fail("baseline_options", options, "must be a mapping {policy: {option: value}}")
+    for name in set(policies) & set(options):
+        check_options(f"baseline_options.{name}", options[name], BASELINES[name])
+    explicit = explicit_env_fields(overrides)
+    configs = {}
+    for name in policies:
+        if name not in LEARNED:
+            configs[name] = config
+            continue
+        path = (cfg.checkpoints or {}).get(name)
+        if not path:
+            fail(f"checkpoints.{name}", path, f"policies contains {name}: pass checkpoints={{{name}: PATH}} "
+                 f"(a checkpoint written by {LEARNED[name]})")
+        from uav_torchrl.training import load_checkpoint
+
+        try:
+            trained = load_checkpoint(path)["env_config"]
+        except ValueError as exc:
+            fail(f"checkpoints.{name}", path, str(exc))
+        configs[name] = policy_config(config, trained, POLICY_INPUTS[name], explicit)
+    offset = integer("seed_offset", cfg.seed_offset, 0)
+    return config, [offset + i for i in range(seeds)], configs
+
+
 def make_policy(name: str, env: UAVNavigationEnv, cfg: DictConfig):
     """A baseline from the registry, or a trained policy loaded from cfg.checkpoints[name]."""
-    if name in LEARNED and not cfg.checkpoints.get(name):
-        raise ValueError(f"policies contains {name}: pass checkpoints={{{name}: PATH}} (a checkpoint written by "
-                         f"{LEARNED[name]})")
     if name == "drl_ec3":
         return make_baseline(name, env, checkpoint=cfg.checkpoints[name])
     if name == "dqn":
-        try:
-            from uav_torchrl.training import load_policy
-        except ImportError as exc:
-            raise ImportError(
-                "policy dqn needs uav_torchrl.training.load_policy(checkpoint_path, env), which this install "
-                f"does not provide yet ({exc})"
-            ) from None
+        from uav_torchrl.training import load_policy
+
         return load_policy(cfg.checkpoints.dqn, env)
-    options = OmegaConf.to_container(cfg.baseline_options, resolve=True).get(name, {})
-    if name not in BASELINES:
-        raise ValueError(f"unknown policy {name!r}; allowed: {sorted(BASELINES) + ['dqn']}")
-    return make_baseline(name, env, **options)
+    return make_baseline(name, env, **OmegaConf.to_container(cfg.baseline_options, resolve=True).get(name, {}))
 
 
 def training_record(path: str) -> dict:
@@ -70,9 +119,18 @@ def training_record(path: str) -> dict:
     metrics = Path(path).parent / "metrics.json"
     if metrics.is_file():
         m = json.loads(metrics.read_text())
+        record["training_metrics"] = str(metrics)
         record["training_episode_reward"] = m.get("episode_reward")
         record["training_coverage_score"] = m.get("coverage_score")
     return record
+
+
+def training_line(name: str, record: dict, here: float, reward_key: str) -> str:
+    """What a learned policy scores here against its training reward (its metrics.json, when there is one)."""
+    line = (f"{name}: {reward_key} = {here:.4g} here; it was trained with env.reward={record['training_reward']!r}")
+    if record.get("training_episode_reward") is None:
+        return line + f" (no metrics.json next to {record['path']})"
+    return line + f", episode_reward = {record['training_episode_reward']:.4g} in {record['training_metrics']}"
 
 
 def versions() -> dict[str, str]:
@@ -97,9 +155,7 @@ def markdown_table(summary: dict, bound: dict | None, level: float, flight: dict
     for name, stats in summary.items():
         cells = []
         for c in cols:
-            s = stats[c]
-            digits = 3 if c in ("coverage_score", "fairness", "crash_rate") else 1
-            cells.append(f"{s['mean']:.{digits}f} ± {s['half_width']:.{digits}f}")
+            cells.append(interval_text(stats[c], 3 if c in ("coverage_score", "fairness", "crash_rate") else 1))
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     if bound is not None:
         lines.append(f"| {STATIC_LABEL} | {bound['coverage_score']:.3f} |" + " |" * (len(cols) - 1))
@@ -145,21 +201,24 @@ register_configs()  # the _env_fields config: env.<field>=... without +
 
 @hydra.main(config_path="../configs", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    run_or_exit(evaluate, cfg, list(HydraConfig.get().overrides.task), Path(HydraConfig.get().runtime.output_dir))
+
+
+def evaluate(cfg: DictConfig, overrides: Sequence[str], out_dir: Path) -> None:
     torch.set_num_threads(int(cfg.num_threads))
-    out_dir = Path(HydraConfig.get().runtime.output_dir)
-    config = UAVEnvConfig.paper(**OmegaConf.to_container(cfg.env, resolve=True))
+    config, seeds, configs = checked_inputs(cfg, overrides)
     reward_key = f"episode_reward_{config.reward}"  # which reward episode_reward sums, in every output
-    seeds = [int(cfg.seed_offset) + i for i in range(int(cfg.seeds))]
-    policies = list(cfg.policies)
-    env = UAVNavigationEnv(config, num_envs=1, device=cfg.device, seed=seeds[0])
-    built = {name: make_policy(name, env, cfg) for name in policies}  # fail early, before any episode
+    policies = list(configs)
+    built = {name: make_policy(name, UAVNavigationEnv(configs[name], num_envs=1, device=cfg.device, seed=seeds[0]), cfg)
+             for name in policies}  # fail early, before any episode
+    flight_options = OmegaConf.to_container(cfg.flight_bound_options, resolve=True)
 
     results, timings = {}, {}
     bar = tqdm(total=len(policies) * len(seeds), desc="policies x seeds", unit="episode")
     for name, policy in built.items():
         bar.set_postfix_str(name)
         start = time.perf_counter()
-        results[name] = evaluate_policy(policy, config, seeds, cfg.device, level=cfg.level,
+        results[name] = evaluate_policy(policy, configs[name], seeds, cfg.device, level=cfg.level,
                                         on_episode=lambda seed, values: bar.update(1))
         timings[name] = time.perf_counter() - start
     bar.close()
@@ -170,9 +229,9 @@ def main(cfg: DictConfig) -> None:
         bound = coverage_upper_bound(config, device=cfg.device, **OmegaConf.to_container(cfg.upper_bound_options))
         timings["upper_bound"] = time.perf_counter() - start
     flight = None
-    if cfg.flight_bound:  # cached per config (outputs/cache/flight_bound): minutes only the first time
+    if cfg.flight_bound:  # shipped for the presets, else cached per config (outputs/cache/flight_bound)
         start = time.perf_counter()
-        flight = solve_flight_bound(config, **OmegaConf.to_container(cfg.flight_bound_options, resolve=True))
+        flight = solve_flight_bound(config, **flight_options)
         timings["flight_bound"] = time.perf_counter() - start
 
     for r in results.values():
@@ -203,21 +262,20 @@ def main(cfg: DictConfig) -> None:
         "wall_time_s": timings,
         "config": OmegaConf.to_container(cfg, resolve=True),
         "env_config": config.to_dict(),
+        "policy_env_configs": {name: c.to_dict() for name, c in configs.items() if c != config},
         "versions": versions(),
         "command": " ".join(sys.argv),
     }
-    (out_dir / "evaluation.json").write_text(json.dumps(report, indent=2))
+    dump_json(report, out_dir / "evaluation.json")
     table = markdown_table(summary, bound, cfg.level, flight)
     (out_dir / "evaluation.md").write_text(table)
     plot(summary, bound, out_dir / "evaluation.png", cfg.level, flight, reward_key)
     print(table)
     for name, record in trained.items():
-        print(f"{name}: {reward_key} = {summary[name][reward_key]['mean']:.4g} here; its training reward "
-              f"(env.reward={record['training_reward']!r}) gave episode_reward = "
-              f"{record.get('training_episode_reward', float('nan')):.4g} in {Path(record['path']).parent}/metrics.json")
+        print(training_line(name, record, summary[name][reward_key]["mean"], reward_key))
     print("wall time (s):", {k: round(v, 1) for k, v in timings.items()})
     print(f"wrote {out_dir}/evaluation.{{csv,json,md,png}}")
 
 
 if __name__ == "__main__":
-    main()
+    run_or_exit(main)

@@ -18,6 +18,7 @@ import hydra
 from omegaconf import DictConfig
 
 from uav_torchrl import figures as F
+from uav_torchrl.cli import run_or_exit
 
 NAME = "fig2b_reward_vs_epoch"
 
@@ -49,8 +50,7 @@ def curves_of(paths: list[str]) -> tuple[dict[str, list[dict[float, float]]], li
     return curves, meta
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
+def figure(cfg: DictConfig) -> None:
     start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
     overrides = F.env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
     runs = {"dqn": F.dqn_checkpoints(cfg.checkpoints.dqn, overrides, reps, cfg.cache_dir)}
@@ -122,5 +122,10 @@ def reward_summary(curve: tuple[list[float], list[dict]], knee_epoch: float) -> 
     }
 
 
+@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_or_exit(figure, cfg)
+
+
 if __name__ == "__main__":
-    main()
+    run_or_exit(main)

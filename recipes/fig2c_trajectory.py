@@ -18,6 +18,7 @@ import hydra
 from omegaconf import DictConfig
 
 from uav_torchrl import figures as F
+from uav_torchrl.cli import fail, run_or_exit
 
 NAME = "fig2c_trajectory"
 COLUMNS = ["panel", "method", "seed", "uav", "step", "time_s", "x_m", "y_m", "distance_from_start_m",
@@ -72,15 +73,14 @@ def draw_trajectories(ax, plt, run: dict, config, t: list[float], title: str) ->
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2, fontsize=7)
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
+def figure(cfg: DictConfig) -> None:
     start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
+    drawn = list(cfg.learned)  # one trajectory panel per learned policy
+    if not drawn:
+        fail("learned", drawn, "must name dqn, navigator or both")
     overrides = F.env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
     ckpts = F.dqn_checkpoints(cfg.checkpoints.dqn, overrides, reps, cfg.cache_dir)
     config = F.base_env_config(cfg, ckpts[0])
-    drawn = list(cfg.learned)  # one trajectory panel per learned policy
-    if not drawn or set(drawn) - {"dqn", "navigator"}:
-        raise ValueError(f"learned={drawn}: must name one or both of dqn, navigator")
     nav, _ = F.navigator_checkpoints(cfg, env_cfg, reps) if "navigator" in drawn else (None, None)
     learned = F.Learned(policies=drawn, base=config, dqn=ckpts, navigator=nav, navigator_runs=None, drl_ec3=None,
                         drl_ec3_status="not drawn")
@@ -143,5 +143,10 @@ def main(cfg: DictConfig) -> None:
     print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
 
 
+@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_or_exit(figure, cfg)
+
+
 if __name__ == "__main__":
-    main()
+    run_or_exit(main)

@@ -17,12 +17,12 @@ import hydra
 from omegaconf import DictConfig
 
 from uav_torchrl import figures as F
+from uav_torchrl.cli import run_or_exit
 
 NAME = "fig3a_convergence_vs_sampling"
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
+def figure(cfg: DictConfig) -> None:
     start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
     learned = F.learned_policies(cfg, env_cfg, reps)
 
@@ -52,5 +52,10 @@ def main(cfg: DictConfig) -> None:
     print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
 
 
+@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_or_exit(figure, cfg)
+
+
 if __name__ == "__main__":
-    main()
+    run_or_exit(main)

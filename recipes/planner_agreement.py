@@ -10,11 +10,10 @@ gives different moves (a move that depends on the GA's plan, not on what a UAV s
 
 from __future__ import annotations
 
-import argparse
-
 import torch
 
 from uav_torchrl.baselines import EvolutionaryPolicy
+from uav_torchrl.cli import ArgumentParser, fail, run_or_exit
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
 from uav_torchrl.training import load_policy
 from uav_torchrl.world import zone_of
@@ -32,12 +31,14 @@ def split_pairs(action: torch.Tensor, position_m: torch.Tensor, config: UAVEnvCo
     return float((pairs & (action[:, :, None] != action[:, None, :])).sum()), float(pairs.sum())
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def main(argv: list[str] | None = None) -> None:
+    p = ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("checkpoints", nargs="+")
     p.add_argument("--scenarios", type=int, default=2)
     p.add_argument("--seed", type=int, default=400000)
-    args = p.parse_args()
+    args = p.parse_args(argv)
+    if args.scenarios < 1:
+        fail("--scenarios", args.scenarios, "must be >= 1")
     torch.set_num_threads(1)
     config = UAVEnvConfig.paper().replace(observation="local", reward="marginal")
     env = UAVNavigationEnv(config, num_envs=args.scenarios, seed=args.seed)
@@ -65,4 +66,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_or_exit(main)

@@ -7,8 +7,6 @@ covered fraction so far; written with matplotlib's FuncAnimation and PillowWrite
 
 from __future__ import annotations
 
-import sys
-
 import hydra
 import matplotlib
 
@@ -18,6 +16,7 @@ import torch  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
+from uav_torchrl.cli import run_or_exit  # noqa: E402
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
 from uav_torchrl.evaluation import run_episode  # noqa: E402
 from uav_torchrl.training import load_checkpoint, load_policy, register_configs  # noqa: E402
@@ -75,13 +74,8 @@ def render(cfg: DictConfig) -> str:
 
 @hydra.main(config_path="../configs", config_name="render_episode", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    try:
-        out = render(cfg)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
-    print(f"wrote {out}")
+    print(f"wrote {run_or_exit(render, cfg)}")
 
 
 if __name__ == "__main__":
-    main()
+    run_or_exit(main)

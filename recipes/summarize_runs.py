@@ -8,18 +8,22 @@ Reads every <folder>/*/metrics.json (written by recipes/dqn_train.py) and prints
 
 from __future__ import annotations
 
-import argparse
 import collections
 import json
 import statistics
 from pathlib import Path
 
+from uav_torchrl.cli import ArgumentParser, fail, run_or_exit
+
 LOSS_ORDER = ["dqn", "double_dqn", "dueling_dqn", "vdn", "qmix"]
 
 
-def _fmt(values: list[float], digits: int) -> str:
+def _fmt(values: list[float | None], digits: int) -> str:
+    values = [float(v) for v in values if v is not None]  # a metric metrics.json holds as null is left out
+    if not values:
+        return "n/a"
     if len(values) == 1:
-        return f"{values[0]:.{digits}f}"
+        return f"{values[0]:.{digits}f} (n = 1)"
     return f"{statistics.mean(values):.{digits}f} ± {statistics.stdev(values):.{digits}f}"
 
 
@@ -29,7 +33,7 @@ def summarize(folder: Path) -> str:
         metrics = json.loads(path.read_text())
         runs[(metrics["loss"], metrics["observation"])].append(metrics)
     if not runs:
-        raise SystemExit(f"no */metrics.json under {folder}")
+        fail("folder", str(folder), "no */metrics.json under it (one sub-folder per run of recipes/dqn_train.py)")
     rows = [
         "| loss | observation | seeds | coverage score | fairness | episode team reward | crash rate | train time |",
         "|---|---|---|---|---|---|---|---|",
@@ -37,7 +41,7 @@ def summarize(folder: Path) -> str:
     rank = {name: i for i, name in enumerate(LOSS_ORDER)}
     for loss, obs in sorted(runs, key=lambda k: (k[1] != "rss", rank.get(k[0], len(rank)), k[0])):
         ms = runs[(loss, obs)]
-        col = lambda key: [float(m[key]) for m in ms]  # noqa: E731
+        col = lambda key: [m.get(key) for m in ms]  # noqa: E731
         rows.append(
             f"| {loss} | {obs} | {','.join(str(m['seed']) for m in ms)} | {_fmt(col('coverage_score'), 3)} "
             f"| {_fmt(col('fairness'), 3)} | {_fmt(col('episode_reward'), 0)} | {_fmt(col('crash_rate'), 2)} "
@@ -46,7 +50,11 @@ def summarize(folder: Path) -> str:
     return "\n".join(rows)
 
 
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path, help="folder holding one sub-folder per run")
-    print(summarize(parser.parse_args().folder))
+    print(summarize(parser.parse_args(argv).folder))
+
+
+if __name__ == "__main__":
+    run_or_exit(main)

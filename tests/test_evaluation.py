@@ -111,4 +111,26 @@ def test_evaluate_recipe_names_its_reward_and_reports_the_training_reward(tmp_pa
     record = report["checkpoints"]["dqn"]
     assert record["training_reward"] == "coverage"
     assert record["training_episode_reward"] == pytest.approx(trained["episode_reward"])
-    assert "training reward (env.reward='coverage')" in proc.stdout
+    assert "trained with env.reward='coverage', episode_reward = " in proc.stdout
+
+
+def test_interval_text_says_n_for_one_seed():
+    """One seed has no interval: the text says n = 1 (not "± nan"); two seeds 1 and 3: mean 2,
+    s = sqrt(2), half width t_{0.975, 1} * s / sqrt(2) = 12.706."""
+    from uav_torchrl.evaluation import interval_text
+
+    assert interval_text(mean_ci([0.25])) == "0.250 (n = 1)"
+    assert interval_text(mean_ci([1.0, 3.0]), digits=2) == "2.00 ± 12.71"
+
+
+def test_policy_config_takes_the_checkpoints_inputs_unless_set():
+    """A learned policy's inputs come from its checkpoint's env config, except the fields the
+    command line set; the scenario fields (here num_uavs) stay the evaluation's."""
+    from uav_torchrl.evaluation import POLICY_INPUTS, policy_config
+
+    trained = UAVEnvConfig.paper(observation="local", view_size=11, compass=True, num_uavs=8).to_dict()
+    here = UAVEnvConfig.paper(num_uavs=16)
+    got = policy_config(here, trained, POLICY_INPUTS["dqn"])
+    assert (got.observation, got.view_size, got.compass, got.num_uavs) == ("local", 11, True, 16)
+    kept = policy_config(here, trained, POLICY_INPUTS["dqn"], explicit={"observation", "compass"})
+    assert (kept.observation, kept.compass, kept.view_size) == ("rss", False, 11)

@@ -212,3 +212,26 @@ def evaluate_policy(
         "mean": {name: summary[name]["mean"] for name in METRICS},
         "summary": summary,
     }
+
+
+POLICY_INPUTS = {
+    "dqn": ("observation", "view_size", "view_cell_m", "coarse_view_size", "coarse_cell_m", "compass", "role", "num_actions"),
+    "drl_ec3": ("action_mode", "state"),
+}
+"""The env fields a learned policy's network reads or writes (its observation, views, extra scalars,
+actions): evaluated as it was trained unless the command line sets them."""
+
+
+def policy_config(config: UAVEnvConfig, trained: dict[str, Any], fields: Sequence[str],
+                  explicit: set[str] = frozenset()) -> UAVEnvConfig:
+    """``config`` with the checkpoint's (``trained``, its env config) values of ``fields``, except the
+    fields in ``explicit`` (set on the command line: kept, and a real mismatch is refused when the
+    policy loads)."""
+    return config.replace(**{k: trained[k] for k in fields if k in trained and k not in explicit})
+
+
+def interval_text(stats: dict[str, float], digits: int = 3) -> str:
+    """``"0.341 ± 0.012"`` (mean ± half width of a mean_ci), or ``"0.341 (n = 1)"`` when there is no interval."""
+    if stats.get("n", 0) < 2 or not math.isfinite(stats["half_width"]):
+        return f"{stats['mean']:.{digits}f} (n = {stats.get('n', 1)})"
+    return f"{stats['mean']:.{digits}f} ± {stats['half_width']:.{digits}f}"

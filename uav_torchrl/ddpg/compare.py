@@ -9,18 +9,17 @@ CI of the coverage score, fairness, metres flown per UAV). ``json=PATH`` writes 
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from uav_torchrl.cli import keyvalue_argv
+from uav_torchrl.cli import ArgumentParser, fail, keyvalue_argv, run_or_exit
 from uav_torchrl.ddpg import RandomContinuousPolicy, load_drl_ec3_policy
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-from uav_torchrl.evaluation import evaluate_policy
+from uav_torchrl.evaluation import evaluate_policy, interval_text
+from uav_torchrl.jsonio import dump_json
 from uav_torchrl.training.checkpoint import load_checkpoint
 
 
@@ -47,30 +46,30 @@ def compare(checkpoint: str, seeds: list[int]) -> dict[str, dict]:
     return {name: evaluate_policy(p, config, seeds)["summary"] for name, p in policies.items()}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint")
     parser.add_argument("--seeds", type=int, default=10, help="number of seeds (seed_offset + i)")
     parser.add_argument("--seed-offset", type=int, default=300000)
     parser.add_argument("--json", default=None)
     parser.add_argument("--num-threads", type=int, default=1, help="torch.set_num_threads")
-    args = parser.parse_args(keyvalue_argv(sys.argv[1:]))
+    args = parser.parse_args(keyvalue_argv(sys.argv[1:] if argv is None else argv))
+    if args.seeds < 1:
+        fail("seeds", args.seeds, "must be >= 1")
     torch.set_num_threads(args.num_threads)
     seeds = [args.seed_offset + i for i in range(args.seeds)]
     result = compare(args.checkpoint, seeds)
-    print(f"{len(seeds)} seeds {seeds[0]}..{seeds[-1]}, mean [95 % CI]\n")
+    print(f"{len(seeds)} seeds {seeds[0]}..{seeds[-1]}, mean ± 95 % CI half width\n")
     print("| policy | coverage score | fairness | metres flown per UAV | crashes per UAV-step |")
     print("|---|---|---|---|---|")
     for name, s in result.items():
-        cells = [f"{s[m]['mean']:.3f} [{s[m]['ci_low']:.3f}, {s[m]['ci_high']:.3f}]"
-                 for m in ("coverage_score", "fairness")]
+        cells = [interval_text(s[m]) for m in ("coverage_score", "fairness")]
         cells.append(f"{s['energy_m']['mean']:.0f}")
         cells.append(f"{s['crash_rate']['mean']:.3f}")
         print(f"| {name} | " + " | ".join(cells) + " |")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"seeds": seeds, "summary": result}, fh, indent=2)
+        dump_json({"seeds": seeds, "summary": result}, args.json)
 
 
 if __name__ == "__main__":
-    main()
+    run_or_exit(main)

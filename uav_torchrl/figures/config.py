@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -11,6 +12,7 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from uav_torchrl.cli import checked_env_config, fail, integer
 from uav_torchrl.envs import UAVEnvConfig
 from uav_torchrl.training.hydra_configs import register_configs
 
@@ -55,9 +57,33 @@ def resolve(cfg: DictConfig, overrides: Sequence[str] | None = None, log=print) 
         log(f"quick=true set {', '.join(changed) or 'nothing'}"
             + (f"; kept from the command line: {', '.join(kept)}" if kept else ""))
     torch.set_num_threads(int(cfg.get("num_threads", 1)))
-    if int(cfg.seeds) < 1:
-        raise ValueError(f"seeds={cfg.seeds}: must be >= 1")
+    check_inputs(cfg)
     return cfg
+
+
+LEARNED_METHODS = ("dqn", "navigator", "drl_ec3")
+
+
+def check_inputs(cfg: DictConfig) -> None:
+    """A one-line ValueError naming the key and the value, before any training: seeds, the env
+    fields (and their floor-plan file), the methods named in ``policies`` / ``compare`` / ``learned``
+    and every checkpoint path given."""
+    from uav_torchrl.baselines import BASELINES
+
+    integer("seeds", cfg.seeds, 1)
+    checked_env_config(cfg.get("env"))
+    allowed = sorted(set(BASELINES) | set(LEARNED_METHODS))
+    for key in ("policies", "compare"):
+        for name in cfg.get(key) or []:
+            if name not in allowed:
+                fail(key, list(cfg[key]), f"unknown policy {name!r}; allowed: {allowed}")
+    if set(cfg.get("learned") or []) - {"dqn", "navigator"}:
+        fail("learned", list(cfg.learned), "must name dqn, navigator or both")
+    given = cfg.get("checkpoints")
+    for key, paths in _leaves(OmegaConf.to_container(given) if isinstance(given, DictConfig) else {}).items():
+        for path in [paths] if isinstance(paths, str) else paths or []:
+            if not os.path.exists(path):
+                fail(f"checkpoints.{key}", path, "no such checkpoint")
 
 
 def replicates(cfg: DictConfig) -> list[dict[str, Any]]:
