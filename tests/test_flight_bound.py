@@ -8,7 +8,9 @@ coverage functions, exact because the score is a sum over slots). Links always h
 """
 
 import itertools
+import time
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -175,9 +177,17 @@ def test_distance_lower_bound_holds_along_real_flights():
     assert float(gap.max()) > 250.0  # the flights went far (120 moves: at most 333 m)
 
 
-def test_bound_is_cached(tmp_path, optima):
+def test_bound_is_cached_and_a_solve_says_so_first(tmp_path, optima, capfd):
+    """A solve prints one line first (its size, an estimate, the option that skips it), then HiGHS's
+    log; the cached second call prints nothing."""
     cfg = optima[("open", 2, 5)][0]
     first = solve_flight_bound(cfg, coarse_slots=2, cache_dir=tmp_path)
+    said = capfd.readouterr().out.splitlines()
     again = solve_flight_bound(cfg, coarse_slots=2, cache_dir=tmp_path)
     assert not first["cached"] and again["cached"] and again["bound"] == first["bound"]
     assert len(list(tmp_path.glob("*.json"))) == 1
+    assert said[0].startswith("flight-aware bound: solving an LP of ") and "flight_bound=false skips it" in said[0]
+    assert f"{first['sizes']['variables']:,} variables" in said[0]
+    assert any("HiGHS" in line for line in said[1:])  # the solver's progress log
+    assert capfd.readouterr().out == ""
+

@@ -31,10 +31,14 @@ import numpy as np
 import torch
 
 from uav_torchrl.envs import UAVEnvConfig
+from uav_torchrl.jsonio import dump_json
 from uav_torchrl.world import coverage_table, load_floorplan, zone_centres_m
 
 BOUND_VERSION = 1  # bump when the LP changes: cached values of older versions are ignored
 DEFAULT_CACHE_DIR = os.environ.get("UAV_TORCHRL_CACHE", "outputs/cache/flight_bound")
+SHIPPED_PATH = Path(__file__).with_name("flight_bounds.json")
+"""The bounds of the built-in env presets (configs/env/*.yaml), keyed by cache key: written by
+recipes/ship_flight_bounds.py, read first by solve_flight_bound."""
 
 
 # --------------------------------------------------------------------------- geometry
@@ -467,7 +471,7 @@ BOUND_FIELDS = ("num_uavs", "num_bs", "area_m", "grid_size", "floorplan", "decis
 """The config fields the bound depends on (it ignores the radio: the SINR condition is dropped)."""
 
 
-def _cache_key(config: UAVEnvConfig, coarse_slots: int) -> str:
+def bound_cache_key(config: UAVEnvConfig, coarse_slots: int) -> str:
     fields = {f: getattr(config, f) for f in BOUND_FIELDS}
     if config.floorplan.endswith((".yaml", ".yml")):  # a floor-plan file: its content matters, not its name
         fields["floorplan"] = Path(config.floorplan).read_text()
@@ -478,22 +482,44 @@ def _cache_key(config: UAVEnvConfig, coarse_slots: int) -> str:
 _MEMORY: dict[str, dict[str, Any]] = {}
 
 
+@lru_cache(maxsize=1)
+def shipped_bounds() -> dict[str, dict[str, Any]]:
+    """{cache key: solve_flight_bound's result} of the built-in presets, as shipped in the package."""
+    return json.loads(SHIPPED_PATH.read_text()) if SHIPPED_PATH.is_file() else {}
+
+
+SECONDS_PER_NONZERO = 2e-5
+"""A rough solve-time model (HiGHS IPM, one thread on a 2-core sandbox): seconds ~ nonzeros x this."""
+
+
+def solve_announcement(sizes: dict[str, int], time_limit_s: float) -> str:
+    """The one line printed before a solve: what, its size, a time estimate, how to skip it."""
+    estimate_s = sizes["nonzeros"] * SECONDS_PER_NONZERO
+    return (f"flight-aware bound: solving an LP of {sizes['variables']:,} variables, "
+            f"{sizes['rows_eq'] + sizes['rows_ub']:,} rows, {sizes['nonzeros']:,} nonzeros "
+            f"(roughly {estimate_s:.0f} s, at most time_limit_s={time_limit_s:g}; cached afterwards; "
+            f"flight_bound=false skips it)")
+
+
 def solve_flight_bound(
     config: UAVEnvConfig,
     *,
     coarse_slots: int = 5,
     time_limit_s: float = 1800.0,
     cache_dir: str | os.PathLike | None = DEFAULT_CACHE_DIR,
-    verbose: bool = False,
+    verbose: bool = True,
 ) -> dict[str, Any]:
     """The flight-aware bound with its details: {"bound", "solve_time_s", "build_time_s", "cpu_time_s"
     (build + solve, this process), "sizes", "status", "cached", "coarse_slots"}. Cached in memory and (unless cache_dir is None) as JSON in
-    cache_dir, keyed by the hash of the fields in BOUND_FIELDS and the options."""
+    cache_dir, keyed by the hash of the fields in BOUND_FIELDS and the options. A config that is neither
+    shipped nor cached is solved; with ``verbose`` a line says so first and HiGHS logs its progress."""
     from scipy.optimize import linprog
 
-    key = _cache_key(config, coarse_slots)
+    key = bound_cache_key(config, coarse_slots)
     if key in _MEMORY:
         return {**_MEMORY[key], "cached": True}
+    if key in shipped_bounds():
+        return {**shipped_bounds()[key], "cached": True}
     path = None if cache_dir is None else Path(cache_dir) / f"{key}.json"
     if path is not None and path.is_file():
         result = json.loads(path.read_text())
@@ -502,6 +528,8 @@ def solve_flight_bound(
     start, cpu = time.perf_counter(), time.process_time()
     lp = build_flight_lp(config, coarse_slots)
     built = time.perf_counter()
+    if verbose:
+        print(solve_announcement(lp.sizes, time_limit_s), flush=True)
     res = linprog(lp.c, A_ub=lp.a_ub, b_ub=lp.b_ub, A_eq=lp.a_eq, b_eq=lp.b_eq, bounds=lp.bounds, method="highs-ipm",
                   options={"time_limit": float(time_limit_s), "disp": bool(verbose), "presolve": True})
     solved = time.perf_counter()
@@ -516,9 +544,7 @@ def solve_flight_bound(
     _MEMORY[key] = result
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps(result, indent=2))
-        tmp.replace(path)
+        dump_json(result, path)
     return {**result, "cached": False}
 
 

@@ -312,6 +312,10 @@ class MilpPolicy(BaselinePolicy):
         self.targets: torch.Tensor | None = None
         self.last_plan: dict | None = None
         self.plans: list[dict] = []  # the details of every plan made, in order
+        c = self.config
+        print(f"MILP planner: one plan per episode for {c.num_uavs} UAVs over {c.grid_size ** 2} zones, up to "
+              f"time_limit_s={self.options['time_limit_s']:g} s each (HiGHS; baseline_options.milp.time_limit_s "
+              "sets it; leave milp out of policies to skip it)", flush=True)
 
     def set_seed(self, seed: int) -> None:
         self.generator.manual_seed(int(seed))
