@@ -11,6 +11,7 @@ Writes config.yaml, versions.json, checkpoint.pt, metrics.json, learning_curve.p
 from __future__ import annotations
 
 import os
+import sys
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
