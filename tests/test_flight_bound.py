@@ -191,3 +191,30 @@ def test_bound_is_cached_and_a_solve_says_so_first(tmp_path, optima, capfd):
     assert any("HiGHS" in line for line in said[1:])  # the solver's progress log
     assert capfd.readouterr().out == ""
 
+
+
+def _preset(name: str) -> UAVEnvConfig:
+    """The env config recipes/evaluate.py builds for env=<name> (paper values, then the preset's fields)."""
+    import yaml
+
+    fields = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs" / "env" / f"{name}.yaml").read_text()) or {}
+    return UAVEnvConfig.paper(**fields)
+
+
+@pytest.mark.parametrize("preset", ["paper", "ec3"])
+def test_every_preset_bound_is_shipped(preset, tmp_path):
+    """The bound of each built-in preset (default coverage range) is shipped, keyed by its config
+    hash: solve_flight_bound finds it without solving (no cache folder, under a second); a
+    changed config hashes to a key that is not shipped."""
+    from uav_torchrl.baselines.flight_bound import bound_cache_key, shipped_bounds
+
+    config = _preset(preset)
+    shipped = shipped_bounds()
+    key = bound_cache_key(config, 5)
+    assert key in shipped and shipped[key]["preset"] == preset
+    start = time.perf_counter()
+    result = solve_flight_bound(config, cache_dir=tmp_path)
+    assert time.perf_counter() - start < 1.0 and result["cached"] and result["bound"] == shipped[key]["bound"]
+    assert 0 < result["bound"] <= 1 and not list(tmp_path.iterdir())
+    changed = config.replace(coverage_range_m=config.coverage_range_m + 1.0)
+    assert bound_cache_key(changed, 5) not in shipped and bound_cache_key(config, 4) not in shipped

@@ -488,13 +488,15 @@ def shipped_bounds() -> dict[str, dict[str, Any]]:
     return json.loads(SHIPPED_PATH.read_text()) if SHIPPED_PATH.is_file() else {}
 
 
-SECONDS_PER_NONZERO = 2e-5
-"""A rough solve-time model (HiGHS IPM, one thread on a 2-core sandbox): seconds ~ nonzeros x this."""
+def solve_estimate_s(nonzeros: int) -> float:
+    """A rough CPU time of the solve: 0.43 s x (nonzeros / 1e5)^2.5, fitted to the shipped presets'
+    solves on one core (ec3: 0.38 M nonzeros, 11 s; paper: 1.2 M, 214 s)."""
+    return 0.43 * (nonzeros / 1e5) ** 2.5
 
 
 def solve_announcement(sizes: dict[str, int], time_limit_s: float) -> str:
     """The one line printed before a solve: what, its size, a time estimate, how to skip it."""
-    estimate_s = sizes["nonzeros"] * SECONDS_PER_NONZERO
+    estimate_s = solve_estimate_s(sizes["nonzeros"])
     return (f"flight-aware bound: solving an LP of {sizes['variables']:,} variables, "
             f"{sizes['rows_eq'] + sizes['rows_ub']:,} rows, {sizes['nonzeros']:,} nonzeros "
             f"(roughly {estimate_s:.0f} s, at most time_limit_s={time_limit_s:g}; cached afterwards; "
