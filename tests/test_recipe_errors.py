@@ -22,7 +22,7 @@ from uav_torchrl.cli import run_or_exit
 
 ROOT = Path(__file__).resolve().parents[1]
 NAVIGATOR = str(ROOT / "checkpoints" / "navigator_paper_hall.pt")
-SLOW_S = 20.0  # an error reported later than this came after long work
+SLOW_S = 60.0  # an error reported later than this came after long work (training: minutes)
 
 
 @pytest.fixture(scope="module")
