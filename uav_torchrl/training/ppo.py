@@ -76,7 +76,11 @@ def load_team_policy(ckpt: dict, env, path: str = "checkpoint") -> GoalPolicy:
                          f"the env has action_mode={env.config.action_mode!r}")
     settings = team_settings(ckpt["model_cfg"])
     actor = make_team_actor(settings)
-    actor.load_state_dict(ckpt["model"])
+    try:
+        actor.load_state_dict(ckpt["model"])
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[-1].strip()
+        raise ValueError(f"checkpoint {path!r}: its weights do not fit this version's team network ({first})") from None
     actor.eval().requires_grad_(False)
     return GoalPolicy(actor.to(env.device), env, settings["decision_every"], settings["cell_stride"])
 
