@@ -3,7 +3,7 @@
 # target cell of the hall or "stay", flown along the zone graph's shortest path; the UAVs see each other
 # (self-attention) and the hall (cross-attention to its cells) and point at their cells, decoded one
 # after another (a cell taken is masked for the next UAVs). Trained with MAPPO (loss=mappo), after
-# imitating the breeder GA's targets (warm_start). One checkpoint serves any K and any floor plan.
+# imitating a greedy planner's targets (warm_start). One checkpoint serves any K and any floor plan.
 defaults:
   - override /loss: mappo
 
@@ -18,8 +18,9 @@ model:
   repulsion: true          # false: decoding masks taken cells only (no loss of value for overlapping disks)
   credit: marginal         # each UAV's reward: its marginal coverage (difference reward), or team (the team's, shared)
 
-warm_start:                # imitate the breeder GA's targets before PPO (training/imitation.py)
-  decisions: 768           # GA-labelled decisions (0: no warm start): the first 3 decisions of 256 GA-planned episodes
+warm_start:                # imitate a planner's targets before PPO (training/imitation.py)
+  planner: greedy          # greedy: each UAV in rank order takes the cell that raises the GA's fitness most; ga: the breeder GA's
+  decisions: 768           # labelled decisions (0: no warm start): the first 3 decisions of 256 planned episodes
   epochs: 40
   batch_size: 64
   lr: 0.001

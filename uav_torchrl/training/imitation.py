@@ -1,11 +1,17 @@
-"""Warm start of the team navigator: imitate the breeder GA's targets before reinforcement learning.
+"""Warm start of the team navigator: imitate a planner's targets before reinforcement learning.
 
-The GA (``baselines.evolutionary.evolve_targets``) plans a target zone per UAV from the take-off
-positions. ``planner_cells`` snaps each target to the nearest target cell by flight distance (a cell
-another UAV already holds goes to the next nearest free one), ``imitation_data`` flies those goals
-through ``GoalActions`` and records every decision's team observation with the GA's cell as the
-label, and ``imitate`` fits the actor to them by maximum likelihood under the same one-after-another
-decoding the policy uses (teacher forcing: each UAV's label given the labels of the UAVs before it).
+Two teachers plan a target per UAV from the take-off positions:
+- "greedy" (``greedy_cells``, the default): the UAVs, in the decision's own rank order, each take
+  the free cell that raises the breeder GA's placement fitness the most (flight time, coverage
+  windows, link proxy). It decides the way the policy decodes, so its labels are consistent, and
+  it plans in a fraction of a second;
+- "ga": the breeder GA (``baselines.evolutionary.evolve_targets``), its targets snapped to the
+  nearest target cell by flight distance (``planner_cells``; a cell another UAV already holds goes
+  to the next nearest free one).
+``imitation_data`` flies those goals through ``GoalActions`` and records the team observation of
+the first decisions with the teacher's cell as the label; ``imitate`` fits the actor to them by
+maximum likelihood under the same one-after-another decoding the policy uses (teacher forcing:
+each UAV's label given the labels of the UAVs before it).
 """
 
 from __future__ import annotations
@@ -15,10 +21,38 @@ from tensordict import TensorDict
 from tqdm import tqdm
 
 from uav_torchrl.baselines.common import UNREACHABLE
-from uav_torchrl.baselines.evolutionary import evolve_targets
+from uav_torchrl.baselines.evolutionary import evolve_targets, placement_fitness
 from uav_torchrl.envs.goals import GOAL_KEY, TEAM_KEYS, GoalGrid
 
 LABEL_KEY = ("agents", "goal_label")
+
+
+@torch.no_grad()
+def greedy_cells(start_m: torch.Tensor, grid: GoalGrid, rank: torch.Tensor, plan_index: torch.Tensor | None = None,
+                 link_margin_db: float = 3.0) -> torch.Tensor:
+    """A greedy planner in the decoder's own order: the UAVs in rank order [B, K] each take the free
+    cell that raises the GA's placement fitness (``placement_fitness``: flight time, coverage windows,
+    link proxy) of the UAVs placed so far the most. starts [B, K, 2] -> cells [B, K] long."""
+    graph = grid.graph.for_plans(plan_index) if grid.graph.stacked else grid.graph
+    b, k, _ = start_m.shape
+    n = grid.num_cells
+    cell_xy = graph.centres_m[grid.cell_zone]  # [C, 2]
+    order = rank.argsort(-1)
+    rows = torch.arange(b, device=start_m.device)
+    placed = torch.empty(b, 0, 2, device=start_m.device)
+    starts = torch.empty(b, 0, 2, device=start_m.device)
+    taken = torch.zeros(b, n, dtype=torch.bool, device=start_m.device)
+    cells = torch.empty(b, k, dtype=torch.long, device=start_m.device)
+    for i in range(k):
+        uav = order[:, i]
+        starts = torch.cat([starts, start_m[rows, uav][:, None]], 1)  # [B, i + 1, 2]
+        genes = torch.cat([placed[:, None].expand(b, n, i, 2), cell_xy[None, :, None].expand(b, n, 1, 2)], 2)
+        fitness = placement_fitness(genes, starts, graph, grid.config, link_margin_db)  # [B, C]
+        pick = fitness.masked_fill(taken, float("-inf")).argmax(-1)
+        cells[rows, uav] = pick
+        taken[rows, pick] = True
+        placed = torch.cat([placed, cell_xy[pick][:, None]], 1)
+    return cells
 
 
 def planner_cells(target_zone: torch.Tensor, grid: GoalGrid, plan_index: torch.Tensor | None = None) -> torch.Tensor:
@@ -38,23 +72,33 @@ def planner_cells(target_zone: torch.Tensor, grid: GoalGrid, plan_index: torch.T
     return cells
 
 
+PLANNERS = ("greedy", "ga")
+
+
 @torch.no_grad()
 def imitation_data(env, num_decisions: int, generator: torch.Generator, progress: bool = False,
-                   per_episode: int = 3) -> TensorDict:
-    """Fly the GA's goals in a TransformedEnv(UAVNavigationEnv, GoalActions) for ``num_decisions``
+                   per_episode: int = 3, planner: str = "greedy") -> TensorDict:
+    """Fly a planner's goals in a TransformedEnv(UAVNavigationEnv, GoalActions) for ``num_decisions``
     decisions, the first ``per_episode`` decisions of fresh episodes (the plan at take-off, then
-    keeping it): [N] TensorDict of the actor's inputs with the GA's cell (LABEL_KEY) as the label."""
+    keeping it): [N] TensorDict of the actor's inputs with the planner's cell (LABEL_KEY) as the label.
+    planner: "greedy" (``greedy_cells`` in the decision's rank order) or "ga" (the breeder GA, snapped)."""
+    if planner not in PLANNERS:
+        raise ValueError(f"warm_start.planner={planner!r}: allowed values are {', '.join(PLANNERS)}")
     transform = env.transform
     grid = transform.grid
     td = env.reset()
     records, goals = [], None
-    bar = tqdm(total=num_decisions, desc="imitation data (GA plans)", unit="decision", disable=not progress)
+    bar = tqdm(total=num_decisions, desc=f"imitation data ({planner} plans)", unit="decision", disable=not progress)
     while sum(r.batch_size[0] for r in records) < num_decisions:
         if goals is None:
             plan = td.get("plan_index", None)
             graph = grid.graph.for_plans(plan) if grid.graph.stacked else grid.graph
-            genes, _ = evolve_targets(td.get(("agents", "position_m")), graph, grid.config, generator)
-            goals = planner_cells(graph.zone_index(genes), grid, plan)
+            start = td.get(("agents", "position_m"))
+            if planner == "greedy":
+                goals = greedy_cells(start, grid, td.get(("agents", "rank")), plan)
+            else:
+                genes, _ = evolve_targets(start, graph, grid.config, generator)
+                goals = planner_cells(graph.zone_index(genes), grid, plan)
         td.set(GOAL_KEY, goals)
         td.set(LABEL_KEY, goals)
         records.append(td.select(*TEAM_KEYS, LABEL_KEY).clone())

@@ -6,7 +6,7 @@
     -> ppo_epochs passes of minibatches (SamplerWithoutReplacement), ClipPPOLoss, Adam, clipping
     -> validate (greedy, validation seeds, the plain env through GoalPolicy), keep the best,
        checkpoint; at the end the final evaluation on the test seeds.
-An optional warm start (``warm_start.*``) first imitates the breeder GA's targets.
+An optional warm start (``warm_start.*``) first imitates a planner's targets (greedy or the GA).
 Frames are scenario-slots, as in the DQN loop: one decision is ``team.decision_every`` frames.
 """
 
@@ -218,16 +218,17 @@ def build_ppo(cfg: DictConfig) -> PPOParts:
 
 
 def warm_start(p: PPOParts, cfg: DictConfig, progress: bool) -> dict:
-    """warm_start.*: imitate the GA's targets (training/imitation.py) before PPO; returns its log."""
+    """warm_start.*: imitate a planner's targets (training/imitation.py) before PPO; returns its log."""
     from uav_torchrl.training.imitation import imitate, imitation_data
 
     w = cfg.warm_start
     generator = torch.Generator().manual_seed(int(cfg.seed))
     started = time.perf_counter()
     env = make_team_env(p.env_config, cfg.collector.num_envs, cfg.seed + 7919, p.settings, cfg.device, **p.plans)
-    data = imitation_data(env, int(w.decisions), generator, progress=progress)
+    data = imitation_data(env, int(w.decisions), generator, progress=progress, planner=str(w.get("planner", "greedy")))
     losses = imitate(p.actor, data, int(w.epochs), int(w.batch_size), float(w.lr), generator, progress=progress)
-    return {"decisions": int(w.decisions), "loss_per_epoch": losses, "time_s": time.perf_counter() - started}
+    return {"decisions": int(w.decisions), "planner": str(w.get("planner", "greedy")), "loss_per_epoch": losses,
+            "time_s": time.perf_counter() - started}
 
 
 # ------------------------------------------------------------------ collect, update, checkpoint
@@ -267,6 +268,14 @@ def restore_ppo(p: PPOParts, resume: dict) -> None:
     torch.set_rng_state(resume["rng"]["torch"])
 
 
+def validate_ppo_policy(p: PPOParts, cfg: DictConfig, seeds: list[int], counters: RunCounters, metrics: dict) -> None:
+    """phases.validate_and_select of the greedy team policy (the actor in eval mode; keep-best keeps its weights)."""
+    p.actor.eval()
+    validate_and_select(p.policy, p.eval_config, seeds, cfg.device, counters.frames, metrics, counters,
+                        p.actor if cfg.eval.get("keep_best", False) else None)
+    p.actor.train()
+
+
 # ------------------------------------------------------------------ the loop
 def train_ppo(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = None, progress: bool = True) -> dict:
     """MAPPO over goal actions (module docstring); metrics as the DQN loop's."""
@@ -285,6 +294,11 @@ def train_ppo(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None =
     credit = cfg.model.get("credit", "marginal")
     every = p.settings["decision_every"]
     eval_seeds = [cfg.eval.seed_offset + i for i in range(cfg.eval.num_seeds)]
+    if warm is not None:  # the warm start's own policy: validated at frame 0, a candidate for keep-best
+        metrics: dict[str, float] = {}
+        validate_ppo_policy(p, cfg, eval_seeds, counters, metrics)
+        warm["validation_coverage_score"] = metrics["eval/coverage_score"]
+        log_metrics(logger, metrics, 0)
     next_eval = next_multiple(counters.frames, cfg.eval.every_frames)
     next_ckpt = next_multiple(counters.frames, cfg.checkpoint.every_frames)
     total_frames = p.collector.total_frames * every
@@ -306,10 +320,7 @@ def train_ppo(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None =
             with timeit("log"):
                 metrics = batch_metrics(data, terms, counters, every)
                 if counters.frames >= next_eval or counters.frames >= total_frames:
-                    p.actor.eval()
-                    validate_and_select(p.policy, p.eval_config, eval_seeds, cfg.device, counters.frames, metrics,
-                                        counters, p.actor if cfg.eval.get("keep_best", False) else None)
-                    p.actor.train()
+                    validate_ppo_policy(p, cfg, eval_seeds, counters, metrics)
                     next_eval += cfg.eval.every_frames
                 log_metrics(logger, metrics, counters.frames)
                 bar.update(data.numel() * every)
