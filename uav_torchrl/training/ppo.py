@@ -107,9 +107,10 @@ def make_team_env(config, num_envs: int, seed: int, settings: dict, device: str 
     return TransformedEnv(base, transform)
 
 
-def team_policy(actor: ProbabilisticActor, config, settings: dict, device: str = "cpu") -> GoalPolicy:
-    """The actor as a move policy of the plain env (evaluation, rendering, figures)."""
-    template = UAVNavigationEnv(config, num_envs=1, device=device, seed=0)
+def team_policy(actor: ProbabilisticActor, config, settings: dict, device: str = "cpu", seed: int = 0) -> GoalPolicy:
+    """The actor as a move policy of the plain env (evaluation, rendering, figures). For generated
+    halls, ``seed`` must be the first evaluation seed: evaluate_policy's env draws its pool from it."""
+    template = UAVNavigationEnv(config, num_envs=1, device=device, seed=seed)
     return GoalPolicy(actor, template, settings["decision_every"], settings["cell_stride"])
 
 
@@ -214,7 +215,8 @@ def build_ppo(cfg: DictConfig) -> PPOParts:
     optimizer = torch.optim.Adam(loss.parameters(), lr=float(cfg.optim.lr))
     eval_config = env_config.replace(**dict(cfg.eval.get("env") or {}))
     return PPOParts(env_config, eval_config, settings, env, actor, critic, collector, rb, loss, gae, optimizer,
-                    team_policy(actor, eval_config, settings, device), {"name": "team", **settings}, plans)
+                    team_policy(actor, eval_config, settings, device, seed=int(cfg.eval.seed_offset)),
+                    {"name": "team", **settings}, plans)
 
 
 def warm_start(p: PPOParts, cfg: DictConfig, progress: bool) -> dict:
