@@ -123,7 +123,7 @@ def imitate(actor, data: TensorDict, epochs: int, batch_size: int, lr: float, ge
     optimizer = torch.optim.Adam(actor.parameters(), lr=lr)
     history = []
     n = data.batch_size[0]
-    for _ in tqdm(range(epochs), desc="imitation (GA targets)", disable=not progress):
+    for _ in tqdm(range(epochs), desc="imitation (warm start)", disable=not progress):
         order = torch.randperm(n, generator=generator)
         losses = []
         for start in range(0, n, batch_size):
