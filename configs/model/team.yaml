@@ -16,6 +16,7 @@ model:
   conv_channels: 16        # the hall's zone map: 2 convolutions (3x3) of this width
   attention: true          # false: no self- or cross-attention (the ablation)
   repulsion: true          # false: decoding masks taken cells only (no loss of value for overlapping disks)
+  gain: true               # false: no coverage gain in the decoding (the GA's placement fitness, one UAV at a time)
   credit: marginal         # each UAV's reward: its marginal coverage (difference reward), or team (the team's, shared)
 
 warm_start:                # imitate a planner's targets before PPO (training/imitation.py)

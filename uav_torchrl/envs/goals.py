@@ -27,6 +27,8 @@ The team observation (``team_observation``), all of it independent of K and of t
 - ("agents", "travel") [B, K, C]: slots to fly to each cell / T (shortest path);
 - ("agents", "goal_mask") [B, K, C + 1]: reachable cells, and stay (always);
 - ("agents", "current_goal") [B, K] long: the goal each UAV flies now (C = stay);
+- "team_window" [B, C, O] int32: the zones a UAV at each cell covers (-1 = padding), for the
+  decoder's coverage gains;
 - ("agents", "rank") [B, K]: a fresh uniform draw per decision; the policy decodes the UAVs in
   this order (``models.team.ExclusiveCategorical``), which breaks the tie between UAVs that see
   the same thing.
@@ -55,7 +57,7 @@ CELL_FEATURES = 3
 UAV_FEATURES = 12
 RADIUS_SCALE = 10.0  # team_obs[..., 11] = coverage range in zone widths / RADIUS_SCALE
 TEAM_KEYS = ("team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask"),
-             ("agents", "rank"), ("agents", "current_goal"))
+             ("agents", "rank"), ("agents", "current_goal"), "team_window")
 
 
 def target_zones(grid_size: int, cell_stride: int) -> torch.Tensor:
@@ -204,10 +206,11 @@ def team_observation(tracker: TeamTracker, position_m: torch.Tensor, sinr_db: to
         torch.full_like(rank, c.coverage_range_m / c.zone_m / RADIUS_SCALE),
     ], -1)
     return {"team_map": team_map, "team_cells": team_cells, "agents/team_obs": uav, "agents/travel": travel,
-            "agents/goal_mask": mask, "agents/rank": rank, "agents/current_goal": goal.clone()}
+            "agents/goal_mask": mask, "agents/rank": rank, "agents/current_goal": goal.clone(),
+            "team_window": torch.where(window >= m, -1, window).to(torch.int32)}
 
 
-def team_specs(config: UAVEnvConfig, num_cells: int, batch: int, device) -> dict:
+def team_specs(config: UAVEnvConfig, num_cells: int, window: int, batch: int, device) -> dict:
     """Specs of the team observation keys (flat names as in ``team_observation``)."""
     k, g = config.num_uavs, config.grid_size
     return {
@@ -218,6 +221,7 @@ def team_specs(config: UAVEnvConfig, num_cells: int, batch: int, device) -> dict
         "agents/goal_mask": Binary(num_cells + 1, shape=(batch, k, num_cells + 1), dtype=torch.bool, device=device),
         "agents/rank": Bounded(0.0, 1.0, shape=(batch, k), device=device),
         "agents/current_goal": Categorical(num_cells + 1, shape=(batch, k), dtype=torch.long, device=device),
+        "team_window": Unbounded(shape=(batch, num_cells, window), dtype=torch.int32, device=device),
     }
 
 
@@ -303,7 +307,8 @@ class GoalActions(Transform):
 
     def transform_observation_spec(self, observation_spec):
         b = observation_spec.shape[0]
-        for name, spec in team_specs(self.grid.config, self.grid.num_cells, b, observation_spec.device).items():
+        window = self.grid.graph.cover_window.shape[-1]
+        for name, spec in team_specs(self.grid.config, self.grid.num_cells, window, b, observation_spec.device).items():
             observation_spec[_key(name)] = spec
         return observation_spec
 

@@ -99,9 +99,11 @@ def disk_overlap(cell_xy: torch.Tensor, radius: float) -> torch.Tensor:
 
 
 class TeamActor(nn.Module):
-    """Goal logits [.., K, C + 1] (-inf where goal_mask [.., K, C + 1] forbids) and each UAV's
-    repulsion [.., K, 1] >= 0: how much a cell's logit drops per unit of its disk's overlap with the
-    cells the UAVs before it took (``ExclusiveCategorical``; ``kernel()`` gives that overlap)."""
+    """Goal logits [.., K, C + 1] (-inf where goal_mask [.., K, C + 1] forbids); each UAV's repulsion
+    [.., K, 1] >= 0 (how much a cell's logit drops per unit of its disk's overlap with the cells the
+    UAVs before it took; ``kernel()`` gives that overlap) and gain weight [.., K, 1] >= 0 (how much
+    it rises per unit of coverage gain); the arrival time at each cell [.., K, C] (share of the
+    episode). ``ExclusiveCategorical`` combines them while it decodes."""
 
     def __init__(self, dim: int = 64, heads: int = 4, conv_channels: int = 16, cell_stride: int = 2,
                  attention: bool = True) -> None:
@@ -112,10 +114,13 @@ class TeamActor(nn.Module):
         self.stay = nn.Linear(dim, 1)
         self.keep_stay = nn.Parameter(torch.zeros(1))  # the stay logit's bonus while staying
         self.repulsion = nn.Linear(dim, 1)
+        self.gain = nn.Linear(dim, 1)  # the weight of the coverage gain (ExclusiveCategorical), ~10 at the start
+        nn.init.zeros_(self.gain.weight)
+        nn.init.constant_(self.gain.bias, 10.0)
         self.scale = dim**-0.5
         self._kernel_key, self._kernel = None, None
 
-    def forward(self, team_map, team_cells, team_obs, travel, goal_mask, current_goal) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, team_map, team_cells, team_obs, travel, goal_mask, current_goal) -> tuple[torch.Tensor, ...]:
         uav, cell = self.encoder(team_map, team_cells, team_obs)
         pointer = torch.einsum("...kd,...cd->...kc", self.query(uav), self.key(cell)) * self.scale  # [.., K, C]
         t_frac = team_obs[..., 4:5].expand_as(travel)  # t / T
@@ -125,7 +130,9 @@ class TeamActor(nn.Module):
         stay = self.stay(uav) + self.keep_stay * current[..., -1:]
         logits = torch.cat([pointer, stay], -1).masked_fill(~goal_mask, float("-inf"))
         self._remember_kernel(team_map.shape[-1], float(team_obs.reshape(-1, team_obs.shape[-1])[0, 11]) * RADIUS_SCALE)
-        return logits, nn.functional.softplus(self.repulsion(uav))
+        arrival = (t_frac + travel).detach()  # when the UAV would reach each cell, as a share of the episode
+        return (logits, nn.functional.softplus(self.repulsion(uav)), nn.functional.softplus(self.gain(uav)),
+                arrival)
 
     def _remember_kernel(self, grid_size: int, radius_zones: float) -> None:
         key = (grid_size, round(radius_zones, 6))
@@ -159,28 +166,71 @@ class ExclusiveCategorical(D.Distribution):
     """Joint goals of a team, decoded one UAV after another by rank; taken cells masked for later UAVs.
 
     logits [.., K, C + 1] (-inf where not allowed; the last entry, stay, always allowed), rank [.., K]
-    (lower first); with ``repulsion`` [.., K, 1] and ``kernel`` (a callable returning the cells'
-    overlap [C, C]) each UAV's cell logits drop by repulsion x the summed overlap with the cells the
-    UAVs before it took. ``log_prob(goal [.., K])`` -> [.., K]: each UAV's log-probability given the
-    UAVs before it; their sum is the joint one. ``sample()`` draws, ``mode`` (= ``deterministic_sample``)
-    takes each UAV's best cell in turn.
+    (lower first). Optional, each about the cells the UAVs before a UAV took:
+    - ``repulsion`` [.., K, 1] and ``kernel`` (a callable returning the cells' overlap [C, C]): a
+      cell's logit drops by repulsion x its summed overlap with the taken cells;
+    - ``gain_weight`` [.., K, 1], ``arrival`` [.., K, C] (when the UAV would reach each cell, share
+      of the episode) and ``window`` [.., C, O] (the zones covered from each cell, -1 = padding): a
+      cell's logit rises by gain_weight x its coverage gain, the mean over its zones of how much
+      earlier the zone gets covered than by the taken cells (the end of the episode if none):
+      the breeder GA's placement fitness, one UAV at a time.
+    ``log_prob(goal [.., K])`` -> [.., K]: each UAV's log-probability given the UAVs before it; their
+    sum is the joint one. ``sample()`` draws, ``mode`` (= ``deterministic_sample``) takes each UAV's
+    best cell in turn.
     """
 
     arg_constraints: dict = {}
     has_rsample = False
 
     def __init__(self, logits: torch.Tensor, rank: torch.Tensor, repulsion: torch.Tensor | None = None,
-                 kernel=None, validate_args: bool | None = None) -> None:
+                 gain_weight: torch.Tensor | None = None, arrival: torch.Tensor | None = None,
+                 window: torch.Tensor | None = None, kernel=None, validate_args: bool | None = None) -> None:
         self.logits, self.rank, self.repulsion = logits, rank, repulsion
         self.overlap = None if repulsion is None or kernel is None else kernel().to(logits)
+        self.gain_weight, self.arrival = gain_weight, arrival
+        self.window = None
+        if window is not None and gain_weight is not None:  # padding (-1) -> a dummy zone at the end, always 0
+            window = window.long()
+            self.num_zones = int(window.max()) + 2
+            self.window = torch.where(window < 0, self.num_zones - 1, window)
         super().__init__(batch_shape=logits.shape[:-1], validate_args=False)
 
-    def _adjusted(self, taken: torch.Tensor, logits: torch.Tensor, repulsion) -> torch.Tensor:
+    def _gain(self, first: torch.Tensor, arrival: torch.Tensor) -> torch.Tensor:
+        """Coverage gains [.., C] of one UAV (arrival [.., C]) given the zones' first coverage
+        first [.., Z] (its last, dummy entry 0: the padding), window [.., C, O]."""
+        window = self.window
+        zones = first.gather(-1, window.reshape(*window.shape[:-2], -1)).reshape(window.shape)  # [.., C, O]
+        return (zones - arrival[..., None]).clamp_min(0.0).mean(-1)
+
+    def _adjusted(self, taken: torch.Tensor, logits: torch.Tensor, repulsion, gain=None, gain_weight=None) -> torch.Tensor:
         """logits [.., C + 1] after the cells in ``taken`` [.., C + 1] (float 0 / 1) were chosen."""
+        cells = logits[..., :-1]
         if self.overlap is not None:
-            penalty = taken[..., :-1] @ self.overlap  # [.., C]
-            logits = torch.cat([logits[..., :-1] - repulsion * penalty, logits[..., -1:]], -1)
-        return logits.masked_fill(taken > 0, float("-inf"))
+            cells = cells - repulsion * (taken[..., :-1] @ self.overlap)  # [.., C]
+        if gain is not None:
+            cells = cells + gain_weight * gain
+        return torch.cat([cells, logits[..., -1:]], -1).masked_fill(taken > 0, float("-inf"))
+
+    def _first_before(self, goal: torch.Tensor) -> torch.Tensor:
+        """[.., K, Z]: each zone's first coverage (share of the episode) by the UAVs decoded before
+        each UAV, 1 where none covers it; the last, dummy entry (the padding) is 0."""
+        n_cells = self.logits.shape[-1] - 1
+        stay = goal >= n_cells
+        cell = goal.clamp_max(n_cells - 1)
+        a = torch.where(stay, torch.ones_like(cell, dtype=self.arrival.dtype),
+                        self.arrival.gather(-1, cell[..., None]).squeeze(-1))  # [.., K]
+        m = self.num_zones
+        win = self.window[..., None, :, :].expand(*cell.shape, *self.window.shape[-2:])  # [.., K, C, O]
+        win = win.gather(-2, cell[..., None, None].expand(*cell.shape, 1, win.shape[-1])).squeeze(-2)  # [.., K, O]
+        own = torch.ones(*cell.shape, m, dtype=a.dtype, device=a.device)
+        own = own.scatter_reduce(-1, win, a[..., None].expand_as(win).contiguous(), "amin")  # [.., K, M + 1]
+        order = self.rank.argsort(-1)
+        idx = order[..., None].expand_as(own)
+        ranked = own.gather(-2, idx).cummin(-2).values  # the first coverage after each UAV in rank order
+        before = torch.cat([torch.ones_like(ranked[..., :1, :]), ranked[..., :-1, :]], -2)
+        first = torch.empty_like(before).scatter_(-2, idx, before)
+        first[..., -1] = 0.0
+        return first
 
     def _taken_before(self, goal: torch.Tensor) -> torch.Tensor:
         """[.., K, C + 1] float 0 / 1: the cells the UAVs decoded before each UAV chose (stay excluded)."""
@@ -192,7 +242,13 @@ class ExclusiveCategorical(D.Distribution):
 
     def log_prob(self, value: torch.Tensor) -> torch.Tensor:
         value = value.long()
-        logits = self._adjusted(self._taken_before(value), self.logits, self.repulsion)
+        gain = None
+        if self.window is not None:
+            first = self._first_before(value)  # [.., K, Z]
+            window = self.window[..., None, :, :].expand(*value.shape, *self.window.shape[-2:])
+            zones = first.gather(-1, window.reshape(*value.shape, -1)).reshape(window.shape)  # [.., K, C, O]
+            gain = (zones - self.arrival[..., None]).clamp_min(0.0).mean(-1)
+        logits = self._adjusted(self._taken_before(value), self.logits, self.repulsion, gain, self.gain_weight)
         return torch.log_softmax(logits, -1).gather(-1, value[..., None]).squeeze(-1)
 
     def _decode(self, greedy: bool) -> torch.Tensor:
@@ -201,15 +257,30 @@ class ExclusiveCategorical(D.Distribution):
         order = self.rank.argsort(-1)  # [.., K]
         taken = torch.zeros(*logits.shape[:-2], n, dtype=logits.dtype, device=logits.device)
         goal = torch.empty(logits.shape[:-1], dtype=torch.long, device=logits.device)
+        first = None
+        if self.window is not None:
+            m = self.num_zones
+            first = torch.ones(*logits.shape[:-2], m, dtype=logits.dtype, device=logits.device)
+            first[..., -1] = 0.0
+        per_uav = lambda t, uav: None if t is None else t.gather(-2, uav[..., None].expand(*uav.shape, t.shape[-1])).squeeze(-2)  # noqa: E731
         for i in range(k):
             uav = order[..., i : i + 1]  # [.., 1]
-            row = logits.gather(-2, uav[..., None].expand(*uav.shape, n)).squeeze(-2)
-            rep = None if self.repulsion is None else self.repulsion.gather(-2, uav[..., None]).squeeze(-2)
-            row = self._adjusted(taken, row, rep)
+            row = per_uav(logits, uav)
+            gain, arrival = None, per_uav(self.arrival, uav) if first is not None else None
+            if first is not None:
+                gain = self._gain(first, arrival)
+            row = self._adjusted(taken, row, per_uav(self.repulsion, uav), gain, per_uav(self.gain_weight, uav))
             pick = row.argmax(-1) if greedy else D.Categorical(logits=row).sample()
             goal.scatter_(-1, uav, pick[..., None])
             taken.scatter_(-1, pick[..., None], 1.0)
             taken[..., -1] = 0.0
+            if first is not None:  # the zones of the picked cell are covered from the UAV's arrival on
+                stay = pick >= n - 1
+                cell = pick.clamp_max(n - 2)
+                when = torch.where(stay, torch.ones_like(row[..., 0]), arrival.gather(-1, cell[..., None]).squeeze(-1))
+                zones = self.window.gather(-2, cell[..., None, None].expand(*cell.shape, 1, self.window.shape[-1])).squeeze(-2)
+                first = first.scatter_reduce(-1, zones, when[..., None].expand_as(zones).contiguous(), "amin")
+                first[..., -1] = 0.0
         return goal
 
     def sample(self, sample_shape=torch.Size()) -> torch.Tensor:

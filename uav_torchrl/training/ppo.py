@@ -45,7 +45,7 @@ ACTOR_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "trav
 CRITIC_KEYS = ["team_map", "team_cells", ("agents", "team_obs")]
 LOG_PROB_KEY = ("agents", "goal_log_prob")
 TEAM_DEFAULTS = {"decision_every": 10, "cell_stride": 2, "dim": 64, "heads": 4, "conv_channels": 16,
-                 "attention": True, "repulsion": True}
+                 "attention": True, "repulsion": True, "gain": True}
 CREDITS = ("marginal", "team")
 
 
@@ -58,10 +58,13 @@ def make_team_actor(settings: dict) -> ProbabilisticActor:
     """The goal policy: TeamActor logits -> ExclusiveCategorical -> ("agents", "goal") and its log-prob."""
     net = TeamActor(settings["dim"], settings["heads"], settings["conv_channels"], settings["cell_stride"],
                     settings["attention"])
-    module = TensorDictModule(net, in_keys=ACTOR_KEYS, out_keys=[("agents", "goal_logits"), ("agents", "repulsion")])
+    module = TensorDictModule(net, in_keys=ACTOR_KEYS, out_keys=[("agents", "goal_logits"), ("agents", "repulsion"),
+                                                                ("agents", "gain_weight"), ("agents", "arrival")])
+    dist_keys = {"logits": ("agents", "goal_logits"), "rank": ("agents", "rank"), "repulsion": ("agents", "repulsion")}
+    if settings["gain"]:
+        dist_keys.update(gain_weight=("agents", "gain_weight"), arrival=("agents", "arrival"), window="team_window")
     return ProbabilisticActor(
-        module, in_keys={"logits": ("agents", "goal_logits"), "rank": ("agents", "rank"),
-                         "repulsion": ("agents", "repulsion")}, out_keys=[GOAL_KEY],
+        module, in_keys=dist_keys, out_keys=[GOAL_KEY],
         distribution_class=partial(ExclusiveCategorical, kernel=net.kernel if settings["repulsion"] else None),
         return_log_prob=True,
         log_prob_key=LOG_PROB_KEY,
