@@ -77,6 +77,33 @@ def test_exclusive_categorical_joint_probabilities_sum_to_one():
     assert total == pytest.approx(1.0, abs=1e-5)
 
 
+def test_coverage_gain_log_prob_equals_decoding_one_uav_after_another():
+    """The vectorised log-probability with the coverage gain equals the decoder's sequential rule."""
+    torch.manual_seed(0)
+    b, k, c, o, m = 2, 4, 5, 3, 7
+    logits, rank, arrival = torch.randn(b, k, c + 1), torch.rand(b, k), torch.rand(b, k, c)
+    window = torch.randint(-1, m, (b, c, o))
+    window[..., 0] = torch.randint(0, m, (b, c))
+    weight = torch.rand(b, k, 1) * 5
+    dist = ExclusiveCategorical(logits, rank, None, weight, arrival, window)
+    goal = dist.sample()
+    want = torch.zeros(b, k)
+    for s in range(b):  # by hand: zones' first coverage so far, gain = mean over a cell's zones of (first - arrival)+
+        first, taken = torch.ones(m), set()
+        for u in rank[s].argsort().tolist():
+            valid = window[s] >= 0
+            gain = ((first[window[s].clamp_min(0)] - arrival[s, u][:, None]).clamp_min(0) * valid).mean(-1)
+            row = torch.cat([logits[s, u, :c] + weight[s, u] * gain, logits[s, u, c:]])
+            row[list(taken)] = float("-inf")
+            want[s, u] = torch.log_softmax(row, -1)[goal[s, u]]
+            cell = int(goal[s, u])
+            if cell < c:
+                taken.add(cell)
+                zones = window[s, cell][window[s, cell] >= 0]
+                first[zones] = torch.minimum(first[zones], arrival[s, u, cell])
+    assert torch.allclose(dist.log_prob(goal), want, atol=1e-5)
+
+
 def test_two_uavs_in_one_spot_get_different_cells():
     torch.manual_seed(1)
     logits = torch.randn(1, 1, 6).expand(1, 2, 6).clone()  # identical inputs -> identical logits
@@ -104,12 +131,12 @@ def test_team_actor_is_permutation_equivariant():
     x = _team_input(6)
     perm = torch.tensor([3, 0, 5, 1, 4, 2])
     with torch.no_grad():
-        logits, rep = net(**x)
+        out = net(**x)
         px = {**x, "team_obs": x["team_obs"][:, perm], "travel": x["travel"][:, perm], "goal_mask": x["goal_mask"][:, perm],
               "current_goal": x["current_goal"][:, perm]}
-        plogits, prep = net(**px)
-    assert torch.allclose(plogits, logits[:, perm], atol=1e-5)
-    assert torch.allclose(prep, rep[:, perm], atol=1e-6)
+        permuted = net(**px)
+    for mine, theirs in zip(permuted, out):  # logits, repulsion, gain weight, arrival
+        assert torch.allclose(mine, theirs[:, perm], atol=1e-5)
 
 
 def test_one_actor_runs_at_every_team_size_and_hall():
