@@ -42,7 +42,7 @@ def bench(num_uavs: int, checkpoint: str | None, repeats: int) -> dict:
     if checkpoint:
         policy = load_policy(checkpoint, env)
     else:
-        actor = make_team_actor(dict(TEAM_DEFAULTS)).eval().requires_grad_(False)
+        actor = make_team_actor(dict(TEAM_DEFAULTS), log_prob=False).eval().requires_grad_(False)
         policy = GoalPolicy(actor, env, TEAM_DEFAULTS["decision_every"], TEAM_DEFAULTS["cell_stride"])
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.step(policy(env.reset()))["next"]  # one slot flown: the policy's episode has started

@@ -255,33 +255,30 @@ class ExclusiveCategorical(D.Distribution):
         logits = self.logits
         k, n = logits.shape[-2], logits.shape[-1]
         order = self.rank.argsort(-1)  # [.., K]
+        in_order = lambda t: None if t is None else t.gather(-2, order[..., None].expand(*order.shape, t.shape[-1]))  # noqa: E731
+        rows, repulsion, weight, arrival = (in_order(t) for t in (logits, self.repulsion, self.gain_weight, self.arrival))
         taken = torch.zeros(*logits.shape[:-2], n, dtype=logits.dtype, device=logits.device)
-        goal = torch.empty(logits.shape[:-1], dtype=torch.long, device=logits.device)
+        picks = []
         first = None
         if self.window is not None:
-            m = self.num_zones
-            first = torch.ones(*logits.shape[:-2], m, dtype=logits.dtype, device=logits.device)
+            first = torch.ones(*logits.shape[:-2], self.num_zones, dtype=logits.dtype, device=logits.device)
             first[..., -1] = 0.0
-        per_uav = lambda t, uav: None if t is None else t.gather(-2, uav[..., None].expand(*uav.shape, t.shape[-1])).squeeze(-2)  # noqa: E731
         for i in range(k):
-            uav = order[..., i : i + 1]  # [.., 1]
-            row = per_uav(logits, uav)
-            gain, arrival = None, per_uav(self.arrival, uav) if first is not None else None
-            if first is not None:
-                gain = self._gain(first, arrival)
-            row = self._adjusted(taken, row, per_uav(self.repulsion, uav), gain, per_uav(self.gain_weight, uav))
+            gain = None if first is None else self._gain(first, arrival[..., i, :])
+            row = self._adjusted(taken, rows[..., i, :], None if repulsion is None else repulsion[..., i, :], gain,
+                                 None if weight is None else weight[..., i, :])
             pick = row.argmax(-1) if greedy else D.Categorical(logits=row).sample()
-            goal.scatter_(-1, uav, pick[..., None])
+            picks.append(pick)
             taken.scatter_(-1, pick[..., None], 1.0)
             taken[..., -1] = 0.0
             if first is not None:  # the zones of the picked cell are covered from the UAV's arrival on
-                stay = pick >= n - 1
                 cell = pick.clamp_max(n - 2)
-                when = torch.where(stay, torch.ones_like(row[..., 0]), arrival.gather(-1, cell[..., None]).squeeze(-1))
+                when = torch.where(pick >= n - 1, torch.ones_like(row[..., 0]),
+                                   arrival[..., i, :].gather(-1, cell[..., None]).squeeze(-1))
                 zones = self.window.gather(-2, cell[..., None, None].expand(*cell.shape, 1, self.window.shape[-1])).squeeze(-2)
                 first = first.scatter_reduce(-1, zones, when[..., None].expand_as(zones).contiguous(), "amin")
                 first[..., -1] = 0.0
-        return goal
+        return torch.empty_like(order).scatter_(-1, order, torch.stack(picks, -1))
 
     def sample(self, sample_shape=torch.Size()) -> torch.Tensor:
         if sample_shape != torch.Size():

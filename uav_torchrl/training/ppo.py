@@ -54,7 +54,7 @@ def team_settings(model_cfg: dict) -> dict:
     return {k: model_cfg.get(k, v) for k, v in TEAM_DEFAULTS.items()}
 
 
-def make_team_actor(settings: dict) -> ProbabilisticActor:
+def make_team_actor(settings: dict, log_prob: bool = True) -> ProbabilisticActor:
     """The goal policy: TeamActor logits -> ExclusiveCategorical -> ("agents", "goal") and its log-prob."""
     net = TeamActor(settings["dim"], settings["heads"], settings["conv_channels"], settings["cell_stride"],
                     settings["attention"])
@@ -66,7 +66,7 @@ def make_team_actor(settings: dict) -> ProbabilisticActor:
     return ProbabilisticActor(
         module, in_keys=dist_keys, out_keys=[GOAL_KEY],
         distribution_class=partial(ExclusiveCategorical, kernel=net.kernel if settings["repulsion"] else None),
-        return_log_prob=True,
+        return_log_prob=log_prob,
         log_prob_key=LOG_PROB_KEY,
     )
 
@@ -78,7 +78,7 @@ def load_team_policy(ckpt: dict, env, path: str = "checkpoint") -> GoalPolicy:
         raise ValueError(f"checkpoint {path!r} is a team navigator: it flies discrete moves; "
                          f"the env has action_mode={env.config.action_mode!r}")
     settings = team_settings(ckpt["model_cfg"])
-    actor = make_team_actor(settings)
+    actor = make_team_actor(settings, log_prob=False)  # acting only
     try:
         actor.load_state_dict(ckpt["model"])
     except RuntimeError as exc:
