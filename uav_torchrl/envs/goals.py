@@ -117,7 +117,7 @@ def goal_moves(position_m: torch.Tensor, goal: torch.Tensor, grid: GoalGrid, gra
 class TeamTracker:
     """What the team observation needs beyond one slot, kept from the slots a policy sees.
 
-    covered_count [B, M] (F_m so far), steps [B], goal [B, K] long (C = stay), rank [B, K].
+    covered_count [B, M] (F_m so far), covered_now [B, M], steps [B], goal [B, K] long (C = stay).
     """
 
     def __init__(self, grid: GoalGrid, num_envs: int, num_uavs: int, device) -> None:
