@@ -21,7 +21,7 @@ model:
 
 warm_start:                # imitate a planner's targets before PPO (training/imitation.py)
   planner: greedy          # greedy: each UAV in rank order takes the cell that raises the GA's fitness most; ga: the breeder GA's
-  decisions: 768           # labelled decisions (0: no warm start): the first 3 decisions of 256 planned episodes
+  decisions: 0             # labelled decisions (0: no warm start; measured lower, docs/team.md): e.g. 1536 = the first 3 decisions of 512 planned episodes
   epochs: 40
   batch_size: 64
   lr: 0.001

@@ -29,7 +29,7 @@ The team observation (``team_observation``), all of it independent of K and of t
 - ("agents", "current_goal") [B, K] long: the goal each UAV flies now (C = stay);
 - "team_window" [B, C, O] int32: the zones a UAV at each cell covers (-1 = padding), for the
   decoder's coverage gains;
-- ("agents", "rank") [B, K]: a fresh uniform draw per decision; the policy decodes the UAVs in
+- ("agents", "rank") [B, K]: a uniform draw per episode; the policy decodes the UAVs in
   this order (``models.team.ExclusiveCategorical``), which breaks the tie between UAVs that see
   the same thing.
 """
@@ -117,12 +117,15 @@ def goal_moves(position_m: torch.Tensor, goal: torch.Tensor, grid: GoalGrid, gra
 class TeamTracker:
     """What the team observation needs beyond one slot, kept from the slots a policy sees.
 
-    covered_count [B, M] (F_m so far), covered_now [B, M], steps [B], goal [B, K] long (C = stay).
+    covered_count [B, M] (F_m so far), covered_now [B, M], steps [B], goal [B, K] long (C = stay),
+    rank [B, K]: the decoding order, drawn anew for each episode (a fixed order keeps the plan
+    stable when the team decides again: the UAVs before a UAV choose as they did).
     """
 
-    def __init__(self, grid: GoalGrid, num_envs: int, num_uavs: int, device) -> None:
-        self.grid = grid
+    def __init__(self, grid: GoalGrid, num_envs: int, num_uavs: int, device, generator: torch.Generator) -> None:
+        self.grid, self.generator = grid, generator
         m = grid.config.num_zones
+        self.rank = torch.rand((num_envs, num_uavs), generator=generator, device=device)
         self.covered_count = torch.zeros(num_envs, m, device=device)
         self.covered_now = torch.zeros(num_envs, m, device=device)
         self.steps = torch.zeros(num_envs, device=device)
@@ -136,6 +139,8 @@ class TeamTracker:
         self.covered_now[mask] = 0.0
         self.steps[mask] = 0.0
         self.goal[mask] = self.grid.num_cells
+        fresh = torch.rand(self.rank.shape, generator=self.generator, device=self.rank.device)
+        self.rank = torch.where(mask[:, None], fresh, self.rank)  # one decoding order per episode
 
     def observe(self, position_m: torch.Tensor, sinr_db: torch.Tensor, plan_index: torch.Tensor | None) -> torch.Tensor:
         """Count one slot: positions [B, K, 2] and SINRs [B, K] dB after the slot's move. Returns each
@@ -253,20 +258,17 @@ class GoalActions(Transform):
             raise ValueError(f"decision_every={decision_every!r}: must be a positive integer")
         self.decision_every = decision_every
         self.grid = goal_grid(env, cell_stride, link_draws)
-        self.tracker = TeamTracker(self.grid, env.num_envs, env.config.num_uavs, env.device)
         self._rng = torch.Generator(device=env.device)
         self._rng.manual_seed(0)
+        self.tracker = TeamTracker(self.grid, env.num_envs, env.config.num_uavs, env.device, self._rng)
 
     def set_seed(self, seed: int) -> None:
         self._rng.manual_seed(int(seed))
 
-    def _rank(self, shape, device) -> torch.Tensor:
-        return torch.rand(shape, generator=self._rng, device=device)
-
     def _write_observation(self, td: TensorDictBase) -> TensorDictBase:
         pos = td.get(POSITION_KEY)
         obs = team_observation(self.tracker, pos, td.get(("agents", "sinr_db")), td.get(("agents", "distance_m")),
-                               _plan(td), self._rank(pos.shape[:2], pos.device))
+                               _plan(td), self.tracker.rank)
         for name, value in obs.items():
             td.set(_key(name), value)
         return td
@@ -356,7 +358,7 @@ class GoalPolicy(TensorDictModuleBase):
         flown = td.get(("agents", "distance_m")).sum(-1)
         fresh = (flown == 0) & (td.get("coverage_score")[..., 0] == 0)
         if self.tracker is None or self.tracker.goal.shape != (b, k):
-            self.tracker = TeamTracker(self.grid, b, k, pos.device)
+            self.tracker = TeamTracker(self.grid, b, k, pos.device, self._rng)
             fresh = torch.ones_like(fresh)
         over = self.tracker.steps >= self.config.episode_steps
         new = fresh | over
@@ -371,9 +373,8 @@ class GoalPolicy(TensorDictModuleBase):
         decide = (self.tracker.steps % self.decision_every == 0)
         graph = self.grid.graph.for_plans(plan) if self.grid.graph.stacked else self.grid.graph
         if bool(decide.any()):
-            rank = torch.rand((b, k), generator=self._rng, device=pos.device)
             obs = team_observation(self.tracker, pos, td.get(("agents", "sinr_db")), td.get(("agents", "distance_m")),
-                                   plan, rank)
+                                   plan, self.tracker.rank)
             sub = td.select(POSITION_KEY, *(["plan_index"] if plan is not None else [])).clone(False)
             for name, value in obs.items():
                 sub.set(_key(name), value)

@@ -114,9 +114,9 @@ class TeamActor(nn.Module):
         self.stay = nn.Linear(dim, 1)
         self.keep_stay = nn.Parameter(torch.zeros(1))  # the stay logit's bonus while staying
         self.repulsion = nn.Linear(dim, 1)
-        self.gain = nn.Linear(dim, 1)  # the weight of the coverage gain (ExclusiveCategorical), ~10 at the start
+        self.gain = nn.Linear(dim, 1)  # the weight of the coverage gain (ExclusiveCategorical), ~30 at the start
         nn.init.zeros_(self.gain.weight)
-        nn.init.constant_(self.gain.bias, 10.0)
+        nn.init.constant_(self.gain.bias, 30.0)
         self.scale = dim**-0.5
         self._kernel_key, self._kernel = None, None
 
@@ -172,8 +172,9 @@ class ExclusiveCategorical(D.Distribution):
     - ``gain_weight`` [.., K, 1], ``arrival`` [.., K, C] (when the UAV would reach each cell, share
       of the episode) and ``window`` [.., C, O] (the zones covered from each cell, -1 = padding): a
       cell's logit rises by gain_weight x its coverage gain, the mean over its zones of how much
-      earlier the zone gets covered than by the taken cells (the end of the episode if none):
-      the breeder GA's placement fitness, one UAV at a time.
+      earlier the zone gets covered than by the taken cells (the end of the episode if none), times
+      the cell's link probability (``cells`` [.., C, 3]: team_cells, whose last feature it is):
+      the breeder GA's placement fitness, one UAV at a time, as the MILP planner weighs it.
     ``log_prob(goal [.., K])`` -> [.., K]: each UAV's log-probability given the UAVs before it; their
     sum is the joint one. ``sample()`` draws, ``mode`` (= ``deterministic_sample``) takes each UAV's
     best cell in turn.
@@ -184,10 +185,13 @@ class ExclusiveCategorical(D.Distribution):
 
     def __init__(self, logits: torch.Tensor, rank: torch.Tensor, repulsion: torch.Tensor | None = None,
                  gain_weight: torch.Tensor | None = None, arrival: torch.Tensor | None = None,
-                 window: torch.Tensor | None = None, kernel=None, validate_args: bool | None = None) -> None:
+                 window: torch.Tensor | None = None, cells: torch.Tensor | None = None, kernel=None,
+                 validate_args: bool | None = None) -> None:
         self.logits, self.rank, self.repulsion = logits, rank, repulsion
         self.overlap = None if repulsion is None or kernel is None else kernel().to(logits)
         self.gain_weight, self.arrival = gain_weight, arrival
+        # the cells' link probability [.., 1, C] (team_cells [.., C, 3]'s last feature): the gain is an expectation
+        self.link = None if cells is None else cells[..., 2][..., None, :]
         self.window = None
         if window is not None and gain_weight is not None:  # padding (-1) -> a dummy zone at the end, always 0
             window = window.long()
@@ -200,7 +204,8 @@ class ExclusiveCategorical(D.Distribution):
         first [.., Z] (its last, dummy entry 0: the padding), window [.., C, O]."""
         window = self.window
         zones = first.gather(-1, window.reshape(*window.shape[:-2], -1)).reshape(window.shape)  # [.., C, O]
-        return (zones - arrival[..., None]).clamp_min(0.0).mean(-1)
+        gain = (zones - arrival[..., None]).clamp_min(0.0).mean(-1)
+        return gain if self.link is None else gain * self.link[..., 0, :]
 
     def _adjusted(self, taken: torch.Tensor, logits: torch.Tensor, repulsion, gain=None, gain_weight=None) -> torch.Tensor:
         """logits [.., C + 1] after the cells in ``taken`` [.., C + 1] (float 0 / 1) were chosen."""
@@ -248,6 +253,8 @@ class ExclusiveCategorical(D.Distribution):
             window = self.window[..., None, :, :].expand(*value.shape, *self.window.shape[-2:])
             zones = first.gather(-1, window.reshape(*value.shape, -1)).reshape(window.shape)  # [.., K, C, O]
             gain = (zones - self.arrival[..., None]).clamp_min(0.0).mean(-1)
+            if self.link is not None:
+                gain = gain * self.link
         logits = self._adjusted(self._taken_before(value), self.logits, self.repulsion, gain, self.gain_weight)
         return torch.log_softmax(logits, -1).gather(-1, value[..., None]).squeeze(-1)
 

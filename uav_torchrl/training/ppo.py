@@ -62,7 +62,8 @@ def make_team_actor(settings: dict, log_prob: bool = True) -> ProbabilisticActor
                                                                 ("agents", "gain_weight"), ("agents", "arrival")])
     dist_keys = {"logits": ("agents", "goal_logits"), "rank": ("agents", "rank"), "repulsion": ("agents", "repulsion")}
     if settings["gain"]:
-        dist_keys.update(gain_weight=("agents", "gain_weight"), arrival=("agents", "arrival"), window="team_window")
+        dist_keys.update(gain_weight=("agents", "gain_weight"), arrival=("agents", "arrival"), window="team_window",
+                         cells="team_cells")
     return ProbabilisticActor(
         module, in_keys=dist_keys, out_keys=[GOAL_KEY],
         distribution_class=partial(ExclusiveCategorical, kernel=net.kernel if settings["repulsion"] else None),
