@@ -32,8 +32,19 @@ import time
 from uav_torchrl.cli import keyvalue_argv  # plain Python: imports neither numpy nor torch
 
 
+def fail(message: str) -> None:
+    """Bad input: one line on stderr, exit code 2 (the recipes' error style)."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:
+        fail(message)
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 64, 256, 1024], help="scenarios per env (B)")
     p.add_argument("--steps", type=int, default=20, help="timed torch steps per repeat (at least --min-scenario-steps / B)")
     p.add_argument("--min-scenario-steps", type=int, default=100, help="timed scenario-steps per repeat at small B")
@@ -54,10 +65,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--variants-repeats", type=int, default=7, help="repeats of the mask / view rows")
     p.add_argument("--alt-views", type=float, nargs=3, metavar=("S", "SC", "COARSE_CELL_M"), default=None,
                    help="also time observation=local with view_size S, coarse_view_size SC, coarse_cell_m")
+    p.add_argument("--profile-batch-size", type=int, default=0,
+                   help="also print a torch profile of 3 env.step calls at this B on the CPU, top 10 ops by self CPU time (0: skip)")
     p.add_argument("--out", default="outputs/bench_env/bench_env.json")
     args = p.parse_args(keyvalue_argv(sys.argv[1:] if argv is None else argv))
-    if min(args.batch_sizes) < 1 or args.steps < 1 or args.repeats < 1 or args.num_threads < 1 or args.numpy_steps < 1:
-        p.error("--batch-sizes, --steps, --numpy-steps, --repeats and --num-threads must be >= 1")
+    for name in ("steps", "repeats", "num_threads", "numpy_steps", "num_uavs", "num_antennas", "num_subpaths", "warmup",
+                 "variants_steps", "variants_repeats"):
+        if getattr(args, name) < (0 if name == "warmup" else 1):
+            fail(f"--{name.replace('_', '-')}={getattr(args, name)}: must be >= {0 if name == 'warmup' else 1}")
+    if min(args.batch_sizes) < 1 or args.variants_batch_size < 0 or args.profile_batch_size < 0:
+        fail(f"--batch-sizes={args.batch_sizes}, --variants-batch-size={args.variants_batch_size}, "
+             f"--profile-batch-size={args.profile_batch_size}: batch sizes must be >= 1 (0 skips the extra rows)")
     return args
 
 
@@ -333,6 +351,27 @@ def print_variants(v: dict) -> None:
           f"{b['bytes_per_frame_float32_views']:,} with float32 views ({b['gb_for_1e5_frames_float32_views']:.1f} GB)")
 
 
+def profile_step(config: UAVEnvConfig) -> str:
+    """torch.profiler table of 3 env.step calls (after 2 warm-up steps) at B = --profile-batch-size, top 10 by self CPU time."""
+    from torch.profiler import ProfilerActivity, profile
+
+    b = ARGS.profile_batch_size
+    env = UAVNavigationEnv(config, num_envs=b, seed=ARGS.seed)
+    gen = torch.Generator().manual_seed(ARGS.seed)
+    td = env.reset()
+
+    def step() -> None:
+        td.set(("agents", "action"), torch.randint(0, config.num_actions, (b, config.num_uavs), generator=gen))
+        env.step(td)
+
+    for _ in range(2):
+        step()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(3):
+            step()
+    return prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=10)
+
+
 def main() -> None:
     torch.set_num_threads(ARGS.num_threads)
     if threadpool_limits is not None:
@@ -343,10 +382,13 @@ def main() -> None:
             devices.append("cuda")
         elif ARGS.device == "cuda":
             sys.exit("--device cuda: torch.cuda.is_available() is False")
-    config = UAVEnvConfig.paper(
-        num_uavs=ARGS.num_uavs, num_antennas=ARGS.num_antennas, num_subpaths=ARGS.num_subpaths,
-        beamformer=ARGS.beamformer, floorplan=ARGS.floorplan,
-    )
+    try:
+        config = UAVEnvConfig.paper(
+            num_uavs=ARGS.num_uavs, num_antennas=ARGS.num_antennas, num_subpaths=ARGS.num_subpaths,
+            beamformer=ARGS.beamformer, floorplan=ARGS.floorplan,
+        )
+    except ValueError as exc:
+        fail(str(exc))
     steps_for = {b: min(max(ARGS.steps, math.ceil(ARGS.min_scenario_steps / b)), config.episode_steps - ARGS.warmup)
                  for b in ARGS.batch_sizes}
     numpy_variants = [("los_in_range", False)] + ([] if ARGS.no_numpy_all_zones else [("los_all_zones", True)])
@@ -386,11 +428,16 @@ def main() -> None:
             result["torch"].append(row)
     if ARGS.variants_batch_size > 0 and "cpu" in devices:
         result["masks_and_views"] = run_variants(config)
+    if ARGS.profile_batch_size > 0:
+        result["profile"] = profile_step(config)
     result["wall_time_s"] = time.perf_counter() - wall_start
     result["machine"]["load_average_at_end"] = os.getloadavg() if hasattr(os, "getloadavg") else None
     print_table(result)
     if "masks_and_views" in result:
         print_variants(result["masks_and_views"])
+    if "profile" in result:
+        print(f"\ntorch profile of 3 env.step calls at B = {ARGS.profile_batch_size} (cpu, {ARGS.num_threads} threads), "
+              f"top 10 ops by self CPU time:\n{result['profile']}")
     out = Path(ARGS.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))

@@ -166,8 +166,8 @@ def covering_mask(
     # offset of the UAV from its own zone centre, then from each window zone centre
     fx = (col.to(position_m.dtype) + 0.5) * z - position_m[..., 0]
     fy = (row.to(position_m.dtype) + 0.5) * z - position_m[..., 1]
-    offsets_m = table.offsets.to(position_m.dtype) * z
-    dist_sq = (offsets_m[:, 0] + fx[..., None]).square() + (offsets_m[:, 1] + fy[..., None]).square()
+    offsets_m = (table.offsets.to(position_m.dtype) * z).T.contiguous()  # [2, O]: contiguous rows broadcast fast
+    dist_sq = (offsets_m[0] + fx[..., None]).square() + (offsets_m[1] + fy[..., None]).square()
     if table.stacked:
         if plan_index is None:
             raise ValueError("covering_mask: a stacked CoverageTable needs plan_index (one plan per scenario)")
@@ -178,7 +178,7 @@ def covering_mask(
     exact = ambiguous.nonzero(as_tuple=True)  # the few pairs whose visibility needs a test
     if exact[0].numel():
         uav = position_m[exact[:-1]]
-        target = uav + torch.stack([offsets_m[exact[-1], 0] + fx[exact[:-1]], offsets_m[exact[-1], 1] + fy[exact[:-1]]], -1)
+        target = uav + torch.stack([offsets_m[0, exact[-1]] + fx[exact[:-1]], offsets_m[1, exact[-1]] + fy[exact[:-1]]], -1)
         walls = table.walls_m[plan[exact[:-1]]] if table.stacked else table.walls_m  # [N, W, 4] or [W, 4]
         visible = visible.index_put(exact, ~crosses_walls(uav, target, walls))
     covers = visible & (dist_sq <= table.coverage_range_m**2) & link_ok[..., None]
