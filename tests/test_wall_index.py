@@ -108,3 +108,28 @@ def test_index_keeps_few_walls_per_zone():
     walls_m = load_floorplan("paper_hall", AREA_M).walls_m
     index = wall_index(walls_m, AREA_M, GRID, REACH_M)
     assert index.zone_walls_m.shape == (GRID * GRID, 2, 4) and len(walls_m) == 10
+
+
+@pytest.mark.parametrize("wall_rule", ["cancel", "clip"])
+def test_env_moves_on_generated_plans_equal_the_all_walls_moves(wall_rule):
+    """The env's continuous moves (both wall rules) through the index equal move_by / clip_move
+    against every wall of each scenario's plan (before the index, clip fell back to cancel there)."""
+    from uav_torchrl.envs import UAVNavigationEnv
+    from uav_torchrl.world import clip_move, continuous_displacement_m, move_by
+
+    env = UAVNavigationEnv(num_envs=4, num_uavs=8, floorplan="generated", plan_pool_size=3, seed=2,
+                           action_mode="continuous", wall_rule=wall_rule, start="random")
+    env.reset()
+    gen = torch.Generator().manual_seed(0)
+    walls = env.walls_m  # [4, W, 4]: each scenario's plan, NaN-padded
+    pick = torch.randint(0, 12, (4, 8), generator=gen)  # generated plans hold more than 12 walls
+    w = walls[torch.arange(4)[:, None], pick]
+    on_wall = w[..., :2] + torch.rand(4, 8, 1, generator=gen) * (w[..., 2:] - w[..., :2])
+    position = (on_wall + (torch.rand(4, 8, 2, generator=gen) - 0.5) * 4.0).clamp(0.0, env.config.area_m)
+    action = torch.stack([(torch.rand(4, 8, generator=gen) * 2 - 1) * math.pi, torch.rand(4, 8, generator=gen)], -1)
+    c = env.config
+    mover = clip_move if wall_rule == "clip" else move_by
+    expected = mover(position, continuous_displacement_m(action, c.step_length_m), env.walls_m, c.area_m)
+    assert expected[1].float().mean() > 0.1  # many of these moves meet a wall
+    for got, want in zip(env._move(position, action), expected):
+        assert torch.equal(got, want)
