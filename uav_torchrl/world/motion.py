@@ -121,7 +121,8 @@ class WallIndex:
     def crosses(self, start_m: torch.Tensor, end_m: torch.Tensor) -> torch.Tensor:
         """crosses_walls against the near walls only: start [*L, 1, ..., 1, 2], end [*L, *R, 2] ->
         bool [*L, *R]. Each start's walls are gathered once, and the points are laid out innermost
-        (coordinate-major [.., R, N]), so every operation runs over contiguous memory."""
+        (coordinate-major [.., R, N]), so every operation runs over contiguous memory. On the CPU
+        only the starts whose zone lists a wall are tested (one host sync; most zones list none)."""
         shape = torch.broadcast_shapes(start_m.shape, end_m.shape)[:-1]
         start_m = start_m.reshape(*([1] * (len(shape) + 1 - start_m.dim())), *start_m.shape)
         n = len(shape)
@@ -129,11 +130,22 @@ class WallIndex:
             n -= 1  # start's trailing broadcast dims (the moves of one UAV)
         lead = shape[:n]
         start_m = start_m.reshape(*start_m.shape[:n], 2).expand(*lead, 2)
-        s = start_m.reshape(-1, 2).T.contiguous()  # [2, N]
-        e = end_m.expand(*shape, 2).reshape(s.shape[1], -1, 2).permute(2, 1, 0).contiguous()  # [2, R, N]
-        w = self.zone_walls_m.index_select(0, self._zones(start_m)).permute(2, 1, 0).contiguous()[:, :, None]  # [4, Wn, 1, N]
-        hit = _intersect_xy(s[0], s[1], e[0], e[1], w[0], w[1], w[2], w[3]).any(0)  # [R, N]
-        return hit.T.reshape(shape)
+        zones = self._zones(start_m)  # [N]
+        starts, ends = start_m.reshape(-1, 2), end_m.expand(*shape, 2).reshape(len(zones), -1, 2)  # [N, 2], [N, R, 2]
+        hit = torch.zeros(ends.shape[:-1], dtype=torch.bool, device=ends.device)  # [N, R]
+        if self.zone_walls_m.shape[1] == 0:
+            return hit.reshape(shape)
+        keep = None
+        if not zones.is_cuda:
+            keep = (~torch.isnan(self.zone_walls_m[:, 0, 0]))[zones].nonzero()[:, 0]  # near walls come first
+            starts, ends, zones = starts[keep], ends[keep], zones[keep]
+        s, e = starts.T.contiguous(), ends.permute(2, 1, 0).contiguous()  # [2, N], [2, R, N]
+        w = self.zone_walls_m.index_select(0, zones).permute(2, 1, 0).contiguous()[:, :, None]  # [4, Wn, 1, N]
+        tested = _intersect_xy(s[0], s[1], e[0], e[1], w[0], w[1], w[2], w[3]).any(0).T  # [N, R]
+        if keep is None:
+            return tested.reshape(shape)
+        hit[keep] = tested
+        return hit.reshape(shape)
 
 
 def wall_index(walls_m: torch.Tensor, area_m: float, grid_size: int, reach_m: float) -> WallIndex:
