@@ -90,7 +90,7 @@ def rician_paths(
     los = torch.polar(torch.sqrt(gain * (kappa / (kappa + 1.0))), psi)
     g = torch.randn((*shape, num_subpaths, 2), generator=generator, device=dev, dtype=dt)
     scatter_scale = torch.sqrt(gain * (0.5 / ((kappa + 1.0) * num_subpaths)))[..., None]
-    scattered = torch.complex(g[..., 0], g[..., 1]) * scatter_scale
+    scattered = torch.view_as_complex(g) * scatter_scale  # (g[..., 0], g[..., 1]) as (re, im), no copy
     # Laplacian(0, b) has standard deviation sqrt(2) b: an exponential of scale b with a random sign.
     u = torch.rand((*shape, num_subpaths, 2), generator=generator, device=dev, dtype=dt)
     laplace = -torch.log1p(-u[..., 0]) * torch.where(u[..., 1] < 0.5, -1.0, 1.0)
