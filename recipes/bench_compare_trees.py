@@ -6,12 +6,13 @@
     python recipes/bench_compare_trees.py --trees hall=. 'gen=.@{"floorplan": "generated"}'
 
 A tree is a folder (PYTHONPATH = it) or ``git:COMMIT``, exported from this repository with ``git
-archive`` into a temporary folder; JSON env overrides may follow an '@'. Each round runs one fresh
-process per tree (one torch thread), which times every setting (B x beamformer x observation, on the
-paper preset plus --overrides): 2 warm-up steps, then --steps timed env.step calls with random
-actions, in wall and in process CPU time. The tree order alternates between rounds (ABBA), which
-cancels the order effect a loaded machine shows. Prints, per setting, the median ms per step of
-each tree and the speed-up of each tree over the first (its median time / theirs); --out saves JSON.
+archive`` into a temporary folder; JSON env overrides may follow an '@'. One process per tree (one
+torch thread) keeps an env per setting (B x beamformer x observation, on the paper preset plus
+--overrides; 2 warm-up steps when made). Each round goes through the settings and, for each, asks
+every tree in turn for --steps timed env.step calls with random actions (wall and process CPU
+time), the tree order alternating from one request to the next (ABBA), so the trees are timed
+seconds apart under the same load. Prints, per setting, the median ms per step of each tree and
+the speed-up of each tree over the first (its median time / theirs); --out saves JSON.
 """
 import argparse, itertools, json, os, statistics, subprocess, sys, tempfile
 
@@ -19,23 +20,29 @@ CHILD = r'''
 import sys, time, json, torch
 torch.set_num_threads(1)
 from uav_torchrl.envs import UAVNavigationEnv
-kw = json.loads(sys.argv[1])
-out = {}
-for name, overrides in kw["settings"].items():
-    B = overrides.pop("B")
-    env = UAVNavigationEnv(num_envs=B, seed=0, **overrides)
-    td = env.reset()
-    gen = torch.Generator().manual_seed(0)
+envs = {}
+for line in sys.stdin:  # one request per line: {"setting", "overrides", "steps", "warmup"}
+    req = json.loads(line)
+    if req["setting"] not in envs:
+        kw = dict(req["overrides"])
+        B = kw.pop("B")
+        env = UAVNavigationEnv(num_envs=B, seed=0, **kw)
+        envs[req["setting"]] = [env, env.reset(), torch.Generator().manual_seed(0), 0]
+    entry = envs[req["setting"]]
+    env, td, gen = entry[0], entry[1], entry[2]
+    B, K, A = env.num_envs, env.config.num_uavs, env.config.num_actions
     wall, cpu = [], []
-    for i in range(kw["warmup"] + kw["steps"]):
-        td["agents", "action"] = torch.randint(0, env.config.num_actions, (B, env.config.num_uavs), generator=gen)
+    for i in range((0 if entry[3] else req["warmup"]) + req["steps"]):
+        if env._state["steps"][0] >= env.config.episode_steps:
+            td = env.reset()
+        td["agents", "action"] = torch.randint(0, A, (B, K), generator=gen)
         t, c = time.perf_counter(), time.process_time()
         td = env.step(td)["next"].clone()
-        if i >= kw["warmup"]:
+        if entry[3] or i >= req["warmup"]:
             wall.append(time.perf_counter() - t)
             cpu.append(time.process_time() - c)
-    out[name] = {"wall_s": wall, "cpu_s": cpu}
-print(json.dumps(out))
+    entry[1], entry[3] = td, 1
+    print(json.dumps({"wall_s": wall, "cpu_s": cpu}), flush=True)
 '''
 
 
@@ -53,8 +60,8 @@ def fail(message: str) -> None:
 def parse_args(argv=None) -> argparse.Namespace:
     p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("--trees", nargs="+", required=True, help="name=folder or name=git:COMMIT, optionally @{json overrides}")
-    p.add_argument("--rounds", type=int, default=4)
-    p.add_argument("--steps", type=int, default=5, help="timed env.step calls per setting and round")
+    p.add_argument("--rounds", type=int, default=8)
+    p.add_argument("--steps", type=int, default=3, help="timed env.step calls per setting, tree and round")
     p.add_argument("--batch-sizes", type=int, nargs="+", default=[64, 256, 1024])
     p.add_argument("--beamformers", nargs="+", default=["mrt", "zf"], choices=["mrt", "zf", "rzf"])
     p.add_argument("--observations", nargs="+", default=["rss", "local"], choices=["rss", "map", "local"])
@@ -115,23 +122,31 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as workdir:
         trees = resolve_trees(a.trees, workdir)
         times = {t: {s: {"wall_s": [], "cpu_s": []} for s in settings} for t in trees}
+        children = {name: subprocess.Popen([sys.executable, "-c", CHILD], cwd=folder, env=dict(env, PYTHONPATH=folder),
+                                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                    for name, (folder, _, _) in trees.items()}
         load = [os.getloadavg()]
-        for r in range(a.rounds):
-            order = list(trees) if r % 2 == 0 else list(trees)[::-1]  # ABBA: cancels order effects
-            for name in order:
-                folder, extra, _ = trees[name]
-                kw = {"steps": a.steps, "warmup": 2,
-                      "settings": {s: {**common, **extra, **v} for s, v in settings.items()}}
-                run = subprocess.run([sys.executable, "-c", CHILD, json.dumps(kw)], cwd=folder,
-                                     env=dict(env, PYTHONPATH=folder), capture_output=True, text=True)
-                if run.returncode != 0:
-                    last = (run.stderr.strip().splitlines() or ["(no output)"])[-1]
-                    print(f"error: tree {name} ({folder}) failed: {last}", file=sys.stderr)
-                    sys.exit(1)
-                for s, v in json.loads(run.stdout.strip().splitlines()[-1]).items():
-                    for basis in ("wall_s", "cpu_s"):
-                        times[name][s][basis] += v[basis]
-            load.append(os.getloadavg())
+        try:
+            for r in range(a.rounds):
+                for i, (s, v) in enumerate(settings.items()):
+                    order = list(trees) if (r + i) % 2 == 0 else list(trees)[::-1]  # ABBA: cancels order effects
+                    for name in order:
+                        child = children[name]
+                        request = {"setting": s, "overrides": {**common, **trees[name][1], **v}, "steps": a.steps, "warmup": 2}
+                        child.stdin.write(json.dumps(request) + "\n")
+                        child.stdin.flush()
+                        answer = child.stdout.readline()
+                        if not answer:
+                            last = (child.stderr.read().strip().splitlines() or ["(no output)"])[-1]
+                            print(f"error: tree {name} ({trees[name][0]}) failed on {s}: {last}", file=sys.stderr)
+                            sys.exit(1)
+                        for basis, values in json.loads(answer).items():
+                            times[name][s][basis] += values
+                load.append(os.getloadavg())
+        finally:
+            for child in children.values():
+                child.kill()
+                child.wait()
     names = list(trees)
     median = {t: {s: {b: statistics.median(v[b]) for b in v} for s, v in times[t].items()} for t in names}
     print(f"env.step, ms per step (medians of {a.rounds} rounds x {a.steps} steps, one thread); "
