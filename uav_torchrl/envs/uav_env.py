@@ -285,18 +285,22 @@ class UAVNavigationEnv(EnvBase):
             gain, angle_rad, c.rician_k_db, c.num_subpaths, math.radians(c.angular_spread_deg), self._generator
         )
         alpha = self.noise_w / power_w if c.beamformer == "rzf" else torch.zeros_like(power_w)  # [B, K]
-        received_w = torch.empty(position_m.shape[0], c.num_uavs, c.num_uavs, device=self.device)
-        # Cache blocking: the channel of a block of scenarios at a time stays in cache (fresh
-        # tensors of tens of MB cost more in page faults than in arithmetic). All random draws
-        # are made above for the whole batch, so results do not depend on the block size. Each BS's
-        # Gram is built for the UAVs it serves only (physics.served_gram).
-        cols, slot = physics.served_columns(serving, c.num_bs)
-        for start in range(0, position_m.shape[0], self._block):
-            blk = slice(start, start + self._block)
-            h = physics.synthesize_channel(coef[blk], path_angle[blk], c.num_antennas)
-            gram = physics.served_gram(h, serving[blk], (cols[blk], slot[blk]))
-            precoded = physics.served_precoded_gains(gram, serving[blk], c.beamformer, alpha[blk])
-            received_w[blk] = physics.served_received_power_w(precoded, power_w[blk])
+        phasor = physics.path_phasors(path_angle)
+        # Each BS's Gram is built for the UAVs it serves only (physics.served_gram), from the channel
+        # of a block of scenarios at a time, which stays in cache (fresh tensors of tens of MB cost
+        # more in page faults than in arithmetic). All random draws are made above for the whole
+        # batch, so results do not depend on the block size.
+        rows, slots = physics.served_columns(serving, c.num_bs)
+        per_scenario = rows.numel() // serving.shape[0]  # NB x width rows of h per scenario
+        gram = torch.empty(serving.shape[0], c.num_uavs, c.num_uavs, dtype=coef.dtype, device=self.device)
+        for start in range(0, serving.shape[0], self._block):
+            stop = min(start + self._block, serving.shape[0])
+            h = physics.channel_from_phasors(coef[start:stop], phasor[start:stop], c.num_antennas)
+            local = (rows[start * per_scenario : stop * per_scenario] - start * c.num_bs * c.num_uavs,
+                     slots[start * c.num_uavs : stop * c.num_uavs] - start * per_scenario)
+            gram[start:stop] = physics.served_gram(h, serving[start:stop], local)
+        precoded = physics.served_precoded_gains(gram, serving, c.beamformer, alpha)
+        received_w = physics.served_received_power_w(precoded, power_w)
         sinr, signal_w, _ = physics.sinr(received_w, self.noise_w)
         return {"received_w": received_w, "sinr": sinr, "rss_dbm": physics.w_to_dbm(signal_w)}
 

@@ -118,24 +118,38 @@ def _powers(z: torch.Tensor, n: int) -> torch.Tensor:
     return out
 
 
+def path_phasors(angle_rad: torch.Tensor, spacing_wl: float = 0.5) -> torch.Tensor:
+    """z_p = exp(j theta_p), theta_p = -2 pi (d/lambda) sin(phi_p): [...] -> complex [...], the
+    per-antenna phase step of each path (a(phi)_n = z^n / sqrt(Nt))."""
+    theta = (-2.0 * math.pi * spacing_wl) * torch.sin(angle_rad)
+    return torch.polar(torch.ones_like(theta), theta)
+
+
+def channel_from_phasors(coef: torch.Tensor, phasor: torch.Tensor, num_antennas: int) -> torch.Tensor:
+    """h_n = sum_p coef_p z_p^n: coef, phasor (``path_phasors``) complex [..., P] -> complex [..., Nt].
+
+    The antenna index n = n_inner * a + c factorises the power, z^n = (z^n_inner)^a z^c: each path
+    needs n_outer + n_inner complex products (``_powers``), and the sum over paths is one small
+    batched complex matmul [n_outer, P] x [P, n_inner] per channel.
+    """
+    n_outer, n_inner = _split_antennas(num_antennas)
+    z = phasor.reshape(-1)  # [N], N = prod(...) P
+    inner = _powers(z, n_inner)  # [n_inner, N]
+    outer = _powers(inner[-1] * z, n_outer) * coef.reshape(-1)  # [n_outer, N]: (z^n_inner)^a coef
+    h = outer.T.reshape(*phasor.shape, n_outer).transpose(-1, -2) @ inner.T.reshape(*phasor.shape, n_inner)
+    return h.reshape(*h.shape[:-2], num_antennas)  # [..., n_outer, n_inner] -> [..., Nt]
+
+
 def synthesize_channel(
     coef: torch.Tensor, angle_rad: torch.Tensor, num_antennas: int, spacing_wl: float = 0.5
 ) -> torch.Tensor:
     """h_n = sum_p coef_p exp(-j 2 pi (d/lambda) n sin(phi_p)): [..., P] x2 -> complex [..., Nt].
 
-    Equals sqrt(Nt) * sum_p coef_p a(phi_p). With z_p = exp(j theta_p), theta_p = -2 pi (d/lambda)
-    sin(phi_p), h_n = sum_p coef_p z_p^n, and the antenna index n = n_inner * a + c factorises the
-    power: z^n = (z^n_inner)^a z^c. So each path needs one cos/sin pair and n_outer + n_inner complex
-    products (``_powers``; float32 rounding like the phases n theta it replaces), and the sum over
-    paths becomes one small batched complex matmul.
+    Equals sqrt(Nt) * sum_p coef_p a(phi_p). With z_p = exp(j theta_p) (``path_phasors``),
+    h_n = sum_p coef_p z_p^n (``channel_from_phasors``): one cos/sin pair per path, then complex
+    products only (float32 rounding like the phases n theta they replace).
     """
-    n_outer, n_inner = _split_antennas(num_antennas)
-    theta = (-2.0 * math.pi * spacing_wl) * torch.sin(angle_rad)  # [..., P]
-    z = torch.polar(torch.ones_like(theta), theta).reshape(-1)  # [N], N = prod(...) P
-    inner = _powers(z, n_inner)  # [n_inner, N]
-    outer = _powers(inner[-1] * z, n_outer) * coef.reshape(-1)  # [n_outer, N]: (z^n_inner)^a coef
-    h = outer.T.reshape(*theta.shape, n_outer).transpose(-1, -2) @ inner.T.reshape(*theta.shape, n_inner)
-    return h.reshape(*h.shape[:-2], num_antennas)  # [..., n_outer, n_inner] -> [..., Nt]
+    return channel_from_phasors(coef, path_phasors(angle_rad, spacing_wl), num_antennas)
 
 
 def rician_channel(

@@ -94,37 +94,38 @@ def served_width(serving: torch.Tensor, num_bs: int) -> int:
 
 
 def served_columns(serving: torch.Tensor, num_bs: int, width: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """Which channels ``served_gram`` multiplies: serving [..., K] long -> (cols [..., NB, width], the
-    UAVs whose channel BS b multiplies its K channels with, its own UAVs among them; slot [..., K],
-    the row b width + i of UAV j's products). width >= the most UAVs one BS serves (default
-    ``served_width``)."""
-    k = serving.shape[-1]
+    """Which channels ``served_gram`` multiplies, as flat indices: serving [N, K] long -> (rows
+    [N NB width], the rows of h.reshape(-1, Nt) that BS b of scenario n multiplies its K channels
+    with, its own UAVs among them; slots [N K], the row of part.reshape(-1, K) that holds UAV j's
+    column). width >= the most UAVs one BS serves (default ``served_width``). Scenarios n0..n1 of
+    a batch are rows[n0 NB width : n1 NB width] - n0 NB K and slots[n0 K : n1 K] - n0 NB width."""
+    n, k = serving.shape
+    dev = serving.device
     width = served_width(serving, num_bs) if width is None else width
-    order = torch.argsort(serving, dim=-1, stable=True)  # [..., K]: the UAVs of BS 0 first, then BS 1, ...
-    count = torch.nn.functional.one_hot(serving, num_bs).sum(-2)  # [..., NB]
+    order = torch.argsort(serving, dim=-1, stable=True)  # [N, K]: the UAVs of BS 0 first, then BS 1, ...
+    count = torch.nn.functional.one_hot(serving, num_bs).sum(-2)  # [N, NB]
     start = (torch.cumsum(count, -1) - count).clamp(max=k - width)  # each BS's window of the order
-    slots = start[..., None] + torch.arange(width, device=serving.device)  # [..., NB, width]
-    cols = torch.gather(order, -1, slots.flatten(-2)).unflatten(-1, (num_bs, width))
+    window = start[..., None] + torch.arange(width, device=dev)  # [N, NB, width]
+    cols = torch.gather(order, -1, window.flatten(-2)).unflatten(-1, (num_bs, width))
+    rows = cols + torch.arange(n * num_bs, device=dev).reshape(n, num_bs, 1) * k
     rank = torch.argsort(order, dim=-1)  # position of each UAV in the order
-    return cols, serving * width + rank - torch.gather(start, -1, serving)
+    slots = serving * width + rank - torch.gather(start, -1, serving) + torch.arange(n, device=dev)[:, None] * (num_bs * width)
+    return rows.reshape(-1), slots.reshape(-1)
 
 
 def served_gram(h: torch.Tensor, serving: torch.Tensor, columns: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
-    """The served columns of each BS's Gram: S[..., k, j] = h_{s(j),k}^H h_{s(j),j}, s = serving.
+    """The served columns of each BS's Gram: S[n, k, j] = h_{s(j),k}^H h_{s(j),j}, s = serving.
 
-    h: complex [..., NB, K, Nt]; serving: [..., K] long -> complex [..., K, K]. Each BS multiplies its
-    K channels with only ``width`` of them (``served_columns``, computed here unless given): K x width
+    h: complex [N, NB, K, Nt]; serving: [N, K] long -> complex [N, K, K]. Each BS multiplies its K
+    channels with only ``width`` of them (``served_columns``, computed here unless given): K x width
     inner products per BS instead of the K x K of ``gram_matrices``.
     """
-    num_bs, k, nt = h.shape[-3:]
-    cols, slot = served_columns(serving, num_bs) if columns is None else columns
-    dev, width = h.device, cols.shape[-1]
-    first_row = torch.arange(cols[..., 0].numel(), device=dev).reshape(cols.shape[:-1])[..., None] * k
-    chosen = h.reshape(-1, nt).index_select(0, (first_row + cols).reshape(-1)).reshape(*cols.shape, nt)
-    part = chosen @ h.conj().transpose(-1, -2)  # [..., NB, width, K]: row (b, i) = (h_{b,k}^H h_{b,cols_i})_k
-    first_slot = torch.arange(slot[..., 0].numel(), device=dev).reshape(slot.shape[:-1])[..., None] * (num_bs * width)
-    served_t = part.reshape(-1, k).index_select(0, (first_slot + slot).reshape(-1))  # row j: column j of S
-    return served_t.reshape(*h.shape[:-3], k, k).transpose(-1, -2)
+    n, num_bs, k, nt = h.shape
+    rows, slots = served_columns(serving, num_bs) if columns is None else columns
+    chosen = h.reshape(-1, nt).index_select(0, rows).reshape(n, num_bs, -1, nt)  # [N, NB, width, Nt]
+    part = chosen @ h.conj().transpose(-1, -2)  # [N, NB, width, K]: row (b, i) = (h_{b,k}^H h_{b,cols_i})_k
+    served_t = part.reshape(-1, k).index_select(0, slots)  # row j: column j of S
+    return served_t.reshape(n, k, k).transpose(-1, -2)
 
 
 def served_precoded_gains(
