@@ -76,6 +76,7 @@ def test_evaluate_policy_hover_and_seed_reproducibility():
     assert s["ci_low"] <= s["mean"] <= s["ci_high"] and s["n"] == 2
 
 
+@pytest.mark.slow  # 10 s: a recipe subprocess (make test-slow)
 def test_evaluate_recipe_names_its_reward_and_reports_the_training_reward(tmp_path):
     """`recipes/evaluate.py policies=[random,dqn] checkpoints={dqn: PATH} env=small env.<field>=...`:
     the per-seed reward column is episode_reward_<env.reward> (here the paper's), and the DQN's

@@ -101,6 +101,7 @@ def test_fig2a_coverage_vs_range(tmp_path, cache):
     assert num(row, "coverage_mean") == pytest.approx(sum(by_seed) / 2, abs=1e-6)
 
 
+@pytest.mark.slow  # 21 s: a figure recipe subprocess (make test-slow)
 def test_fig2a_reuses_given_checkpoints(tmp_path, cache):
     """checkpoints={dqn: PATH}: the recipe evaluates that checkpoint and trains nothing."""
     given = sorted(cache.glob("dqn_*/checkpoint.pt"))
@@ -115,6 +116,7 @@ def test_fig2a_reuses_given_checkpoints(tmp_path, cache):
     assert {row["method"] for row in r["rows"]} == {"dqn", "random"}
 
 
+@pytest.mark.slow  # 10 s: a figure recipe subprocess (make test-slow)
 def test_fig2a_draws_the_given_navigator_in_its_own_observation(tmp_path):
     """checkpoints={navigator: PATH}: the shipped navigator is evaluated on the figure's env with its
     egocentric views; its coverage equals a hand-built evaluation (paper preset, observation=local)."""
@@ -143,6 +145,7 @@ def test_selected_policy_is_the_kept_best_when_the_run_kept_one(tmp_path):
     assert F.selected_policy(str(tmp_path / "checkpoint.pt")) == str(tmp_path / "best_policy.pt")
 
 
+@pytest.mark.slow  # 15 s: a figure recipe subprocess (make test-slow)
 def test_fig2b_reward_vs_epoch(tmp_path, cache):
     r = run_recipe("fig2b_reward_vs_epoch", tmp_path, cache, "seeds=2")  # two DQNs: real bands
     rows = r["rows"]
@@ -161,6 +164,7 @@ def test_fig2b_reward_vs_epoch(tmp_path, cache):
     assert len(r["runs"]) == 2 and any(num(row, "ci_low") < num(row, "ci_high") for row in train)
 
 
+@pytest.mark.slow  # 10 s: a figure recipe subprocess (make test-slow)
 def test_fig2c_trajectory(tmp_path, cache):
     r = run_recipe("fig2c_trajectory", tmp_path, cache)
     env, rows = r["env_config"], r["rows"]
@@ -196,6 +200,7 @@ def check_sweep(rows: list[dict], horizon_s: float) -> None:
         check_band(row, "coverage")
 
 
+@pytest.mark.slow  # 12 s: a figure recipe subprocess (make test-slow)
 def test_fig3a_convergence_vs_sampling(tmp_path, cache):
     r = run_recipe("fig3a_convergence_vs_sampling", tmp_path, cache)
     cfg, rows = r["config"], r["rows"]
@@ -204,6 +209,7 @@ def test_fig3a_convergence_vs_sampling(tmp_path, cache):
     check_sweep(rows, cfg["horizon_s"])
 
 
+@pytest.mark.slow  # 10 s: a figure recipe subprocess (make test-slow)
 def test_fig3b_learning_rate(tmp_path, cache):
     r = run_recipe("fig3b_learning_rate", tmp_path, cache)
     cfg, rows = r["config"], r["rows"]
@@ -219,6 +225,7 @@ def test_fig3b_learning_rate(tmp_path, cache):
         assert load_checkpoint(paths[0])["cfg"]["optim"]["lr"] == pytest.approx(float(lr))
 
 
+@pytest.mark.slow  # 10 s: a figure recipe subprocess (make test-slow)
 def test_fig3c_uav_speed(tmp_path, cache):
     r = run_recipe("fig3c_uav_speed", tmp_path, cache)
     cfg, rows = r["config"], r["rows"]
@@ -228,6 +235,7 @@ def test_fig3c_uav_speed(tmp_path, cache):
     check_sweep(rows, cfg["horizon_s"])
 
 
+@pytest.mark.slow  # 27 s: a figure recipe subprocess (make test-slow)
 def test_ablation_losses(tmp_path, cache):
     r = run_recipe("ablation_losses", tmp_path, cache)
     cfg, rows = r["config"], r["rows"]

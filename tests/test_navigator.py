@@ -623,6 +623,7 @@ def test_shipped_checkpoint_flies_any_hall_without_a_crash():
     assert float(moved_m.max()) > 2 * config.zone_m
 
 
+@pytest.mark.slow  # 10 s: a recipe subprocess (make test-slow)
 def test_render_episode_takes_env_fields_without_plus(tmp_path):
     """recipes/render_episode.py with env.<field>=... (no +): the shipped navigator on `maze` with
     K = 4 for 10 slots, every 3rd slot drawn: slots 0, 3, 6, 9 are the GIF's 4 frames."""

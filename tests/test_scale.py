@@ -55,6 +55,7 @@ def _policy_parts(config: UAVEnvConfig, eps_init: float, eps_end: float, anneali
 
 
 # ------------------------------------------------------------------ parallel collection
+@pytest.mark.slow  # 14 s: collector worker processes (make test-slow)
 def test_multisync_workers_act_with_the_trainers_weights_and_epsilon():
     """2 worker processes, 4 scenarios each: after update_policy_weights_(), every collected action
     is the main process's greedy action on the collected observation (new weights and epsilon 0);
@@ -94,6 +95,7 @@ def _loss_rows(run_dir: Path) -> list[float]:
         return [float(row[1]) for row in csv.reader(fh)]
 
 
+@pytest.mark.slow  # 16 s: two collector worker processes (make test-slow)
 def test_train_two_workers_equal_frames_updates_and_finite_loss(tmp_path):
     """num_workers=2 against 1 at equal frames: the same frames, updates and batches, finite
     losses at the same logging steps, a loadable checkpoint. (The data cannot be identical: each
@@ -158,6 +160,7 @@ def _update_parts(device: str = "cpu", compile: bool = False):
     return loss, qnet, make_update(loss, optimizer, 10.0, compile=compile), data.to(device)
 
 
+@pytest.mark.slow  # 146 s: torch.compile's first compilation (make test-slow)
 def test_compiled_update_equals_eager_on_cpu():
     """torch.compile of the update: the same losses, gradient norms, td_errors and parameters as
     the eager update over 3 steps on the same batches, to float32 rounding (rtol 1e-4)."""
@@ -270,6 +273,7 @@ def _multirun(sweep_dir: Path, *launcher: str) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow  # 83 s per launcher: a two-run sweep in subprocesses (make test-slow)
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
 def test_smoke_two_run_multirun(tmp_path, launcher):
     """`python recipes/dqn_train.py -m seed=0,1 hydra/launcher=...`: two run folders, each with its

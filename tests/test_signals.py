@@ -72,6 +72,7 @@ def signal_the_recipe(recipe: str, overrides: list[str], run: Path, sig: int, cw
     return proc.returncode, out + err, env
 
 
+@pytest.mark.slow  # 90 s: two recipe subprocesses (make test-slow); the SIGINT twin, exit 130, stays in make test
 def test_sigterm_to_the_recipe_exits_143_then_resume_from_the_path_alone(tmp_path):
     """A real SIGTERM from outside to `python recipes/dqn_train.py`: exit 143 (128 + 15, what SLURM and
     submitit read as "stopped"), one line, a checkpoint short of the budget and no metrics.json;

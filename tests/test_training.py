@@ -167,7 +167,8 @@ def _flatten(tree, prefix=""):
     return {prefix: tree}
 
 
-@pytest.mark.parametrize("stop_after, on_disk", [(1, False), (3, False), (2, True)])
+@pytest.mark.parametrize("stop_after, on_disk", [pytest.param(1, False, marks=pytest.mark.slow),
+                                               pytest.param(3, False, marks=pytest.mark.slow), (2, True)])  # 10 s each
 def test_resume_equals_uninterrupted(tmp_path, stop_after, on_disk):
     """Stopped after `stop_after` batches (the default in-memory buffer saved to replay_buffer.pt, or
     the memmap buffer of buffer.on_disk=true) and resumed: the same weights, optimizer moments,
@@ -188,6 +189,7 @@ def test_resume_equals_uninterrupted(tmp_path, stop_after, on_disk):
     assert _csv_logs(tmp_path / "full") == _csv_logs(tmp_path / "part") != {}
 
 
+@pytest.mark.slow  # 13 s: two training runs (make test-slow)
 def test_navigator_resume_equals_uninterrupted(tmp_path):
     """The navigator's buffer has transforms (10-step returns, views dropped on write): resumed after
     2 batches, the run ends with the same weights and optimizer state as the run left alone (the
@@ -202,6 +204,7 @@ def test_navigator_resume_equals_uninterrupted(tmp_path):
     assert_same_state(a, b, ("model", "optimizer"))
 
 
+@pytest.mark.slow  # 13 s: two training runs (make test-slow)
 def test_resume_without_the_buffer_file_differs(tmp_path):
     """The comparison above can fail: resumed with an empty buffer, the weights differ."""
     overrides = ("collector.total_frames=320", "loss=double_dqn")
