@@ -155,6 +155,7 @@ def _run(*argv: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *argv], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow  # 19 s: a recipe subprocess (make test-slow); the in-process cases above check the same exit code 2
 def test_subprocess_exit_code_hydra_recipe(tmp_path):
     """A real process: evaluate.py seeds=0 exits 2 with one line and leaves no Hydra run folder."""
     out = _run("recipes/evaluate.py", "seeds=0", f"hydra.run.dir={tmp_path}/run")
