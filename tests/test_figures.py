@@ -62,6 +62,7 @@ def check_band(row: dict, prefix: str, low: float = 0.0, high: float = 1.0) -> N
     assert low - 1e-9 <= m <= high + 1e-9, row
 
 
+@pytest.mark.slow  # 34 s: a figure recipe subprocess that trains the quick DQN (make test-slow)
 def test_fig2a_coverage_vs_range(tmp_path, cache):
     """Two seeds (quick=true keeps the command line's seeds=2), so the bands are real intervals;
     Lloyd's coverage at one range is recomputed here with evaluate_policy on the same seeds."""
