@@ -15,7 +15,7 @@ from torchrl.objectives import SoftUpdate
 from uav_torchrl.baselines import RandomPolicy
 from uav_torchrl.envs import UAVNavigationEnv
 from uav_torchrl.evaluation import evaluate_policy
-from uav_torchrl.objectives import LossEntry, available_losses
+from uav_torchrl.objectives import LossEntry, available_losses, get_loss_entry
 from uav_torchrl.training import (
     BUFFER_KEYS, load_policy, make_actor, make_buffer, make_collector, make_env, make_env_config,
     make_exploration, make_loss, make_optimizer, make_qnet, register_configs, train,
@@ -42,8 +42,10 @@ def cfg_for(*overrides: str):
 
 
 def test_registry_and_configs_agree():
-    assert available_losses() == sorted(LOSSES)
-    assert sorted(p.stem for p in Path(CONFIGS, "loss").glob("*.yaml")) == sorted(LOSSES)
+    registered = sorted(LOSSES + ["mappo"])  # the DQN family, and MAPPO (the team navigator's loop, tests/test_team.py)
+    assert available_losses() == registered
+    assert sorted(p.stem for p in Path(CONFIGS, "loss").glob("*.yaml")) == registered
+    assert get_loss_entry("mappo").loop == "uav_torchrl.training.ppo:train_ppo"
 
 
 def test_env_overrides_without_plus():
