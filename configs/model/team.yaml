@@ -29,7 +29,7 @@ warm_start:                # imitate a planner's targets before PPO (training/im
 collector:
   num_envs: 16
   frames_per_batch: 3200   # scenario-slots: 16 scenarios x one 200-slot episode (20 decisions each)
-  total_frames: 320000     # 100 batches
+  total_frames: 128000     # 40 batches: about 25 min on 2 shared cores (docs/team.md)
   learning_starts: 0
 
 optim:
@@ -37,7 +37,7 @@ optim:
   max_grad_norm: 1.0
 
 eval:                      # validation seeds (400000 + i), keep the best; test: the baselines' seeds 100000-100004
-  every_frames: 32000
+  every_frames: 16000
   num_seeds: 4
   seed_offset: 400000
   keep_best: true
@@ -47,4 +47,4 @@ eval:                      # validation seeds (400000 + i), keep the best; test:
     start: above_bs
 
 checkpoint:
-  every_frames: 32000
+  every_frames: 16000
