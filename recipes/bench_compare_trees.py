@@ -16,6 +16,8 @@ the speed-up of each tree over the first (its median time / theirs); --out saves
 """
 import argparse, itertools, json, os, statistics, subprocess, sys, tempfile
 
+from uav_torchrl.jsonio import dump_json
+
 CHILD = r'''
 import sys, time, json, torch
 torch.set_num_threads(1)
@@ -164,9 +166,8 @@ def main() -> None:
     print(f"x T = the first tree's median time / T's (the speed-up of T)")
     if a.out:
         os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-        with open(a.out, "w") as f:
-            json.dump({"trees": {t: list(v) for t, v in trees.items()}, "rounds": a.rounds, "steps": a.steps,
-                       "load_average": load, "times": times, "median": median}, f, indent=1)
+        dump_json({"trees": {t: list(v) for t, v in trees.items()}, "rounds": a.rounds, "steps": a.steps,
+                   "load_average": load, "times": times, "median": median}, a.out, indent=1)
 
 
 if __name__ == "__main__":

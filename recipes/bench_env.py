@@ -98,6 +98,7 @@ from tqdm import tqdm  # noqa: E402
 
 from uav_torchrl.bench import NumpyUAVEnv  # noqa: E402
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
+from uav_torchrl.jsonio import dump_json  # noqa: E402
 from uav_torchrl.envs.views import RebuildViews, local_views  # noqa: E402
 
 try:  # optional: also caps pools that ignore the environment variables
@@ -440,7 +441,7 @@ def main() -> None:
               f"top 10 ops by self CPU time:\n{result['profile']}")
     out = Path(ARGS.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
+    dump_json(result, out)  # standard JSON: non-finite numbers as null
     print(f"wrote {out} ({result['wall_time_s']:.0f} s)")
 
 
