@@ -45,6 +45,7 @@ from torchrl.data import Binary, Bounded, Categorical, Unbounded
 from torchrl.envs import Transform
 
 from uav_torchrl.baselines.common import UNREACHABLE, ZoneGraph, env_zone_graph, navigate, zone_link_probability
+from uav_torchrl.baselines.policies import fresh_episode
 from uav_torchrl.envs.config import UAVEnvConfig
 from uav_torchrl.world import covered_zones
 from uav_torchrl.world.coverage import CoverageTable
@@ -160,7 +161,7 @@ def team_observation(tracker: TeamTracker, position_m: torch.Tensor, sinr_db: to
     grid, c = tracker.grid, tracker.grid.config
     b, k = position_m.shape[:2]
     g, m, n_cells = c.grid_size, c.num_zones, grid.num_cells
-    graph = grid.graph.for_plans(plan_index) if grid.graph.stacked else grid.graph
+    graph = grid.graph.for_plans(plan_index)
     steps = float(c.episode_steps)
     zone = graph.zone_index(position_m)  # [B, K]
     t_frac = (tracker.steps / steps)[:, None]  # [B, 1]
@@ -285,8 +286,7 @@ class GoalActions(Transform):
         return tensordict.set(ACTION_KEY, goal_moves(tensordict.get(POSITION_KEY), goal, self.grid, graph))
 
     def _graph(self, td: TensorDictBase) -> ZoneGraph:
-        graph = self.grid.graph
-        return graph.for_plans(_plan(td)) if graph.stacked else graph
+        return self.grid.graph.for_plans(_plan(td))
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         parent, plan, graph = self.parent, _plan(tensordict), self._graph(tensordict)
@@ -355,23 +355,16 @@ class GoalPolicy(TensorDictModuleBase):
         pos = td.get(POSITION_KEY)
         b, k = pos.shape[:2]
         plan = _plan(td)
-        flown = td.get(("agents", "distance_m")).sum(-1)
-        fresh = (flown == 0) & (td.get("coverage_score")[..., 0] == 0)
+        fresh = fresh_episode(td)
         if self.tracker is None or self.tracker.goal.shape != (b, k):
             self.tracker = TeamTracker(self.grid, b, k, pos.device, self._rng)
             fresh = torch.ones_like(fresh)
-        over = self.tracker.steps >= self.config.episode_steps
-        new = fresh | over
-        seen = ~new
-        if bool(seen.any()):  # count the slot that the env just showed (its move is done)
-            before = (self.tracker.covered_count.clone(), self.tracker.steps.clone())
-            self.tracker.observe(pos, td.get(("agents", "sinr_db")), plan)
-            self.tracker.covered_count = torch.where(seen[:, None], self.tracker.covered_count, before[0])
-            self.tracker.steps = torch.where(seen, self.tracker.steps, before[1])
+        new = fresh | (self.tracker.steps >= self.config.episode_steps)
+        # count the slot that the env just showed (its move is done); a new episode's scenarios are reset after
+        self.tracker.observe(pos, td.get(("agents", "sinr_db")), plan)
         if bool(new.any()):
             self.tracker.reset(new)
         decide = (self.tracker.steps % self.decision_every == 0)
-        graph = self.grid.graph.for_plans(plan) if self.grid.graph.stacked else self.grid.graph
         if bool(decide.any()):
             obs = team_observation(self.tracker, pos, td.get(("agents", "sinr_db")), td.get(("agents", "distance_m")),
                                    plan, self.tracker.rank)
@@ -380,4 +373,4 @@ class GoalPolicy(TensorDictModuleBase):
                 sub.set(_key(name), value)
             goal = self.goal_policy(sub).get(GOAL_KEY).long()
             self.tracker.goal = torch.where(decide[:, None], goal, self.tracker.goal)
-        return td.set(ACTION_KEY, goal_moves(pos, self.tracker.goal, self.grid, graph))
+        return td.set(ACTION_KEY, goal_moves(pos, self.tracker.goal, self.grid, self.grid.graph.for_plans(plan)))

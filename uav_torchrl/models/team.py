@@ -200,12 +200,18 @@ class ExclusiveCategorical(D.Distribution):
         super().__init__(batch_shape=logits.shape[:-1], validate_args=False)
 
     def _gain(self, first: torch.Tensor, arrival: torch.Tensor) -> torch.Tensor:
-        """Coverage gains [.., C] of one UAV (arrival [.., C]) given the zones' first coverage
-        first [.., Z] (its last, dummy entry 0: the padding), window [.., C, O]."""
-        window = self.window
-        zones = first.gather(-1, window.reshape(*window.shape[:-2], -1)).reshape(window.shape)  # [.., C, O]
+        """Coverage gains [.., C] (or [.., K, C]) of one UAV (of every UAV) arriving at the cells at
+        ``arrival`` [.., C] ([.., K, C]), given the zones' first coverage ``first`` [.., Z] ([.., K, Z];
+        its last, dummy entry 0: the padding) and window [.., C, O]."""
+        per_uav = first.dim() > self.window.dim() - 1
+        window = self.window.flatten(-2)  # [.., C O]
+        if per_uav:
+            window = window.unsqueeze(-2).expand(*first.shape[:-1], -1)
+        zones = first.gather(-1, window).reshape(*arrival.shape, -1)  # [.., (K,) C, O]
         gain = (zones - arrival[..., None]).clamp_min(0.0).mean(-1)
-        return gain if self.link is None else gain * self.link[..., 0, :]
+        if self.link is None:
+            return gain
+        return gain * (self.link if per_uav else self.link[..., 0, :])
 
     def _adjusted(self, taken: torch.Tensor, logits: torch.Tensor, repulsion, gain=None, gain_weight=None) -> torch.Tensor:
         """logits [.., C + 1] after the cells in ``taken`` [.., C + 1] (float 0 / 1) were chosen."""
@@ -247,14 +253,7 @@ class ExclusiveCategorical(D.Distribution):
 
     def log_prob(self, value: torch.Tensor) -> torch.Tensor:
         value = value.long()
-        gain = None
-        if self.window is not None:
-            first = self._first_before(value)  # [.., K, Z]
-            window = self.window[..., None, :, :].expand(*value.shape, *self.window.shape[-2:])
-            zones = first.gather(-1, window.reshape(*value.shape, -1)).reshape(window.shape)  # [.., K, C, O]
-            gain = (zones - self.arrival[..., None]).clamp_min(0.0).mean(-1)
-            if self.link is not None:
-                gain = gain * self.link
+        gain = None if self.window is None else self._gain(self._first_before(value), self.arrival)  # [.., K, C]
         logits = self._adjusted(self._taken_before(value), self.logits, self.repulsion, gain, self.gain_weight)
         return torch.log_softmax(logits, -1).gather(-1, value[..., None]).squeeze(-1)
 

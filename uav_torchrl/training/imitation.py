@@ -33,7 +33,7 @@ def greedy_cells(start_m: torch.Tensor, grid: GoalGrid, rank: torch.Tensor, plan
     """A greedy planner in the decoder's own order: the UAVs in rank order [B, K] each take the free
     cell that raises the GA's placement fitness (``placement_fitness``: flight time, coverage windows,
     link proxy) of the UAVs placed so far the most. starts [B, K, 2] -> cells [B, K] long."""
-    graph = grid.graph.for_plans(plan_index) if grid.graph.stacked else grid.graph
+    graph = grid.graph.for_plans(plan_index)
     b, k, _ = start_m.shape
     n = grid.num_cells
     cell_xy = graph.centres_m[grid.cell_zone]  # [C, 2]
@@ -57,7 +57,7 @@ def greedy_cells(start_m: torch.Tensor, grid: GoalGrid, rank: torch.Tensor, plan
 
 def planner_cells(target_zone: torch.Tensor, grid: GoalGrid, plan_index: torch.Tensor | None = None) -> torch.Tensor:
     """Target zones [B, K] -> distinct target cells [B, K] (nearest by zone hops, then by distance)."""
-    graph = grid.graph.for_plans(plan_index) if grid.graph.stacked else grid.graph
+    graph = grid.graph.for_plans(plan_index)
     hops = graph.hops[graph.index(target_zone)][..., grid.cell_zone]  # [B, K, C]
     centres = graph.centres_m
     gap = torch.linalg.vector_norm(centres[target_zone][..., None, :] - centres[grid.cell_zone], dim=-1)
@@ -92,7 +92,7 @@ def imitation_data(env, num_decisions: int, generator: torch.Generator, progress
     while sum(r.batch_size[0] for r in records) < num_decisions:
         if goals is None:
             plan = td.get("plan_index", None)
-            graph = grid.graph.for_plans(plan) if grid.graph.stacked else grid.graph
+            graph = grid.graph.for_plans(plan)
             start = td.get(("agents", "position_m"))
             if planner == "greedy":
                 goals = greedy_cells(start, grid, td.get(("agents", "rank")), plan)

@@ -2,7 +2,7 @@
 
     collect whole episodes of decisions (Collector over the batched env + GoalActions, the
     ProbabilisticActor sampling one joint goal per decision)
-    -> GAE on the centralised critic's team value, the advantage shared by the UAVs
+    -> GAE per UAV on the centralised critic's values (each UAV's marginal coverage, or the team's)
     -> ppo_epochs passes of minibatches (SamplerWithoutReplacement), ClipPPOLoss, Adam, clipping
     -> validate (greedy, validation seeds, the plain env through GoalPolicy), keep the best,
        checkpoint; at the end the final evaluation on the test seeds.
@@ -96,16 +96,12 @@ def make_team_critic(settings: dict) -> ValueOperator:
 
 
 def make_team_env(config, num_envs: int, seed: int, settings: dict, device: str = "cpu", *,
-                  fixed_plans: tuple[str, ...] = (), fixed_plan_share: float = 0.0,
-                  random_start_fraction: float = 0.0) -> TransformedEnv:
+                  fixed_plans: tuple[str, ...] = (), fixed_plan_share: float = 0.0) -> TransformedEnv:
     """The batched env whose steps are decisions (GoalActions), seeded like every other env; the DQN
-    loop's curriculum options (a share of the generated pool replaced by fixed plans, random take-offs)."""
+    loop's plan curriculum (a share of the generated pool replaced by fixed plans)."""
     base = UAVNavigationEnv(config, num_envs=num_envs, device=device, seed=seed)
     if fixed_plan_share > 0 and fixed_plans:
         mix_plan_pool(base, list(fixed_plans), fixed_plan_share)
-    if random_start_fraction > 0:
-        raise ValueError("curriculum.random_start_fraction: not available with model=team (the team navigator "
-                         "trains on the configured take-off)")
     transform = GoalActions(base, settings["decision_every"], settings["cell_stride"])
     transform.set_seed(seed)
     return TransformedEnv(base, transform)
@@ -173,6 +169,9 @@ def validate_ppo(cfg: DictConfig) -> None:
         value = cfg.loss[key]
         if not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:
             raise ValueError(f"loss.{key}={value!r}: must be a number >= 0")
+    if float((cfg.get("curriculum") or {}).get("random_start_fraction", 0.0)) > 0:
+        raise ValueError("curriculum.random_start_fraction: not available with model=team (the team navigator "
+                         "trains on the configured take-off)")
     warm = cfg.get("warm_start") or {}
     if not isinstance(warm.get("decisions", 0), int) or warm.get("decisions", 0) < 0:
         raise ValueError(f"warm_start.decisions={warm.get('decisions')!r}: must be an integer >= 0 (0: no warm start)")
@@ -206,8 +205,7 @@ def build_ppo(cfg: DictConfig) -> PPOParts:
     curriculum = cfg.get("curriculum") or {}
     plans = dict(fixed_plans=tuple(curriculum.get("fixed_plans", ()) or ()),
                  fixed_plan_share=float(curriculum.get("fixed_plan_share", 0.0)))
-    env = make_team_env(env_config, c.num_envs, cfg.seed, settings, device, **plans,
-                        random_start_fraction=float(curriculum.get("random_start_fraction", 0.0)))
+    env = make_team_env(env_config, c.num_envs, cfg.seed, settings, device, **plans)
     actor, critic = make_team_actor(settings).to(device), make_team_critic(settings).to(device)
     decisions_per_batch = c.frames_per_batch // settings["decision_every"]
     collector = Collector(env, actor, frames_per_batch=decisions_per_batch,
@@ -246,7 +244,7 @@ def advantages(p: PPOParts, data, credit: str):
     return data.reshape(-1)
 
 
-def batch_metrics(data, terms: dict, counters: RunCounters, decision_every: int) -> dict[str, float]:
+def batch_metrics(data, terms: dict, counters: RunCounters) -> dict[str, float]:
     nxt = data["next"]
     done = nxt["done"].squeeze(-1)
     metrics = {f"train/{k}": v for k, v in terms.items()}
@@ -324,7 +322,7 @@ def train_ppo(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None =
             counters.updates += int(cfg.loss.epochs) * len(p.rb) // int(cfg.loss.minibatch_size)
             p.collector.update_policy_weights_()
             with timeit("log"):
-                metrics = batch_metrics(data, terms, counters, every)
+                metrics = batch_metrics(data, terms, counters)
                 if counters.frames >= next_eval or counters.frames >= total_frames:
                     validate_ppo_policy(p, cfg, eval_seeds, counters, metrics)
                     next_eval += cfg.eval.every_frames
