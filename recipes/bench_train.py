@@ -2,11 +2,11 @@
 
     python recipes/bench_train.py                          # paper preset, shipped defaults, 12,800 frames
     python recipes/bench_train.py model=navigator          # the navigator's shipped training
-    python recipes/bench_train.py model=team frames=6400 -- warm_start.decisions=0   # the team navigator (MAPPO)
+    python recipes/bench_train.py model=team frames=6400 model.cell_stride=2   # the team navigator (MAPPO), Hydra overrides anywhere
     python recipes/bench_train.py frames=25600 num_threads=2
     python recipes/bench_train.py --num-workers 2          # MultiSyncCollector, 2 worker processes
     python recipes/bench_train.py --device cuda --compile  # GPU end to end, compiled update
-    python recipes/bench_train.py -- loss=qmix env.observation=map   # extra Hydra overrides after --
+    python recipes/bench_train.py loss=qmix env.observation=map     # any Hydra overrides
 
 Runs ``uav_torchrl.training.train`` (the same loop as recipes/dqn_train.py) for a short budget with
 logging and periodic evaluation off, and prints the TorchRL ``timeit`` breakdown and the projected
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="frames to project the training time for (default: the config's collector.total_frames)")
     parser.add_argument("--out", default=None, help="JSON file for the row (default: outputs/bench_train/<model>_<time>.json)")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. env=small loss=vdn")
-    args = parser.parse_args(keyvalue_argv(sys.argv[1:] if argv is None else argv, set(parser._option_string_actions)))
+    args = parser.parse_intermixed_args(keyvalue_argv(sys.argv[1:] if argv is None else argv, set(parser._option_string_actions)))
     if args.frames < 1:
         fail("frames", args.frames, "must be >= 1")
 

@@ -77,22 +77,32 @@ def test_exclusive_categorical_joint_probabilities_sum_to_one():
     assert total == pytest.approx(1.0, abs=1e-5)
 
 
-def test_coverage_gain_log_prob_equals_decoding_one_uav_after_another():
-    """The vectorised log-probability with the coverage gain equals the decoder's sequential rule."""
+@pytest.mark.parametrize("kept", [False, True])
+def test_coverage_gain_log_prob_equals_decoding_one_uav_after_another(kept):
+    """The vectorised log-probability with the coverage gain equals the decoder's sequential rule;
+    kept: each UAV's gain also counts the current goals of the UAVs decoded after it."""
     torch.manual_seed(0)
     b, k, c, o, m = 2, 4, 5, 3, 7
     logits, rank, arrival = torch.randn(b, k, c + 1), torch.rand(b, k), torch.rand(b, k, c)
     window = torch.randint(-1, m, (b, c, o))
     window[..., 0] = torch.randint(0, m, (b, c))
     weight = torch.rand(b, k, 1) * 5
-    dist = ExclusiveCategorical(logits, rank, None, weight, arrival, window)
+    current = torch.randint(0, c + 1, (b, k)) if kept else None
+    dist = ExclusiveCategorical(logits, rank, None, weight, arrival, window, current_goal=current)
     goal = dist.sample()
     want = torch.zeros(b, k)
     for s in range(b):  # by hand: zones' first coverage so far, gain = mean over a cell's zones of (first - arrival)+
         first, taken = torch.ones(m), set()
-        for u in rank[s].argsort().tolist():
+        order = rank[s].argsort().tolist()
+        for i, u in enumerate(order):
+            seen = first.clone()
+            for later in order[i + 1:] if kept else []:  # the goals the later UAVs fly until they decide
+                cell = int(current[s, later])
+                if cell < c:
+                    zones = window[s, cell][window[s, cell] >= 0]
+                    seen[zones] = torch.minimum(seen[zones], arrival[s, later, cell])
             valid = window[s] >= 0
-            gain = ((first[window[s].clamp_min(0)] - arrival[s, u][:, None]).clamp_min(0) * valid).mean(-1)
+            gain = ((seen[window[s].clamp_min(0)] - arrival[s, u][:, None]).clamp_min(0) * valid).mean(-1)
             row = torch.cat([logits[s, u, :c] + weight[s, u] * gain, logits[s, u, c:]])
             row[list(taken)] = float("-inf")
             want[s, u] = torch.log_softmax(row, -1)[goal[s, u]]
@@ -102,6 +112,22 @@ def test_coverage_gain_log_prob_equals_decoding_one_uav_after_another():
                 zones = window[s, cell][window[s, cell] >= 0]
                 first[zones] = torch.minimum(first[zones], arrival[s, u, cell])
     assert torch.allclose(dist.log_prob(goal), want, atol=1e-5)
+
+
+def test_a_uav_leaves_a_cell_to_the_later_uav_that_flies_there_first():
+    """Kept goals: UAV 0 (decoded first) would take cell 0, the better one; UAV 1, decoded later, is
+    already on its way there and arrives sooner, so with kept goals UAV 0 takes cell 1 instead."""
+    logits = torch.full((1, 2, 3), -10.0)
+    logits[..., :2] = 0.0
+    rank = torch.tensor([[0.1, 0.9]])
+    window = torch.tensor([[[0, 1], [2, -1]]])  # cell 0 covers zones 0 and 1, cell 1 zone 2
+    arrival = torch.tensor([[[0.5, 0.5], [0.1, 0.9]]])  # UAV 1 reaches cell 0 at 0.1
+    weight = torch.full((1, 2, 1), 100.0)
+    current = torch.tensor([[2, 0]])  # UAV 0 stays, UAV 1 flies to cell 0
+    without = ExclusiveCategorical(logits, rank, None, weight, arrival, window).mode
+    kept = ExclusiveCategorical(logits, rank, None, weight, arrival, window, current_goal=current).mode
+    assert without.tolist() == [[0, 1]]  # gains 0.5 (cell 0) against 0.25 (cell 1)
+    assert kept.tolist() == [[1, 0]]  # cell 0's zones are covered from 0.1 by UAV 1: gain 0 for UAV 0
 
 
 def test_two_uavs_in_one_spot_get_different_cells():

@@ -10,13 +10,14 @@ defaults:
 model:
   name: team
   decision_every: 10       # slots per decision (the policy decides again every 10 s)
-  cell_stride: 2           # target cells: every 2nd zone row and column (16 x 16 = 256 cells of the 32 x 32 grid)
+  cell_stride: 1           # target cells: every zone centre (32 x 32 = 1024 cells; 2: every 2nd row and column, 256)
   dim: 64                  # token width
   heads: 4
   conv_channels: 16        # the hall's zone map: 2 convolutions (3x3) of this width
   attention: true          # false: no self- or cross-attention (the ablation)
   repulsion: true          # false: decoding masks taken cells only (no loss of value for overlapping disks)
   gain: true               # false: no coverage gain in the decoding (the GA's placement fitness, one UAV at a time)
+  kept_goals: true         # each UAV's coverage gain also counts the goals that the UAVs decoded after it keep flying
   credit: marginal         # each UAV's reward: its marginal coverage (difference reward), or team (the team's, shared)
 
 warm_start:                # imitate a planner's targets before PPO (training/imitation.py)
@@ -29,7 +30,7 @@ warm_start:                # imitate a planner's targets before PPO (training/im
 collector:
   num_envs: 16
   frames_per_batch: 3200   # scenario-slots: 16 scenarios x one 200-slot episode (20 decisions each)
-  total_frames: 128000     # 40 batches: about 25 min on 2 shared cores (docs/team.md)
+  total_frames: 32000      # 10 batches (docs/team.md: the time it takes)
   learning_starts: 0
 
 optim:

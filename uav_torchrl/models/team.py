@@ -186,8 +186,9 @@ class ExclusiveCategorical(D.Distribution):
     def __init__(self, logits: torch.Tensor, rank: torch.Tensor, repulsion: torch.Tensor | None = None,
                  gain_weight: torch.Tensor | None = None, arrival: torch.Tensor | None = None,
                  window: torch.Tensor | None = None, cells: torch.Tensor | None = None, kernel=None,
-                 validate_args: bool | None = None) -> None:
+                 current_goal: torch.Tensor | None = None, validate_args: bool | None = None) -> None:
         self.logits, self.rank, self.repulsion = logits, rank, repulsion
+        self.current_goal = current_goal
         self.overlap = None if repulsion is None or kernel is None else kernel().to(logits)
         self.gain_weight, self.arrival = gain_weight, arrival
         # the cells' link probability [.., 1, C] (team_cells [.., C, 3]'s last feature): the gain is an expectation
@@ -222,23 +223,41 @@ class ExclusiveCategorical(D.Distribution):
             cells = cells + gain_weight * gain
         return torch.cat([cells, logits[..., -1:]], -1).masked_fill(taken > 0, float("-inf"))
 
-    def _first_before(self, goal: torch.Tensor) -> torch.Tensor:
-        """[.., K, Z]: each zone's first coverage (share of the episode) by the UAVs decoded before
-        each UAV, 1 where none covers it; the last, dummy entry (the padding) is 0."""
+    def _own_first(self, goal: torch.Tensor) -> torch.Tensor:
+        """[.., K, Z]: when each UAV would first cover each zone flying to goal [.., K] (share of the
+        episode; 1 where it does not: stay, or a zone outside its cell's window; the dummy entry too)."""
         n_cells = self.logits.shape[-1] - 1
         stay = goal >= n_cells
         cell = goal.clamp_max(n_cells - 1)
         a = torch.where(stay, torch.ones_like(cell, dtype=self.arrival.dtype),
                         self.arrival.gather(-1, cell[..., None]).squeeze(-1))  # [.., K]
-        m = self.num_zones
         win = self.window[..., None, :, :].expand(*cell.shape, *self.window.shape[-2:])  # [.., K, C, O]
         win = win.gather(-2, cell[..., None, None].expand(*cell.shape, 1, win.shape[-1])).squeeze(-2)  # [.., K, O]
-        own = torch.ones(*cell.shape, m, dtype=a.dtype, device=a.device)
-        own = own.scatter_reduce(-1, win, a[..., None].expand_as(win).contiguous(), "amin")  # [.., K, M + 1]
+        own = torch.ones(*cell.shape, self.num_zones, dtype=a.dtype, device=a.device)
+        return own.scatter_reduce(-1, win, a[..., None].expand_as(win).contiguous(), "amin")  # [.., K, Z]
+
+    def _kept_after(self, order: torch.Tensor) -> torch.Tensor | None:
+        """[.., K, Z] in rank order: each zone's first coverage by the current goals of the UAVs decoded
+        after each UAV (they keep flying them until they decide), 1 where none; None without current goals."""
+        if self.current_goal is None:
+            return None
+        own = self._own_first(self.current_goal)
+        ranked = own.gather(-2, order[..., None].expand_as(own))
+        after = ranked.flip(-2).cummin(-2).values.flip(-2)  # after[i] = min over j >= i
+        return torch.cat([after[..., 1:, :], torch.ones_like(after[..., :1, :])], -2)
+
+    def _first_before(self, goal: torch.Tensor) -> torch.Tensor:
+        """[.., K, Z]: each zone's first coverage (share of the episode) by the UAVs decoded before
+        each UAV (and, with current goals, the goals that the UAVs after it keep), 1 where none covers
+        it; the last, dummy entry (the padding) is 0."""
+        own = self._own_first(goal)
         order = self.rank.argsort(-1)
         idx = order[..., None].expand_as(own)
         ranked = own.gather(-2, idx).cummin(-2).values  # the first coverage after each UAV in rank order
         before = torch.cat([torch.ones_like(ranked[..., :1, :]), ranked[..., :-1, :]], -2)
+        kept = self._kept_after(order)
+        if kept is not None:
+            before = torch.minimum(before, kept)
         first = torch.empty_like(before).scatter_(-2, idx, before)
         first[..., -1] = 0.0
         return first
@@ -265,12 +284,14 @@ class ExclusiveCategorical(D.Distribution):
         rows, repulsion, weight, arrival = (in_order(t) for t in (logits, self.repulsion, self.gain_weight, self.arrival))
         taken = torch.zeros(*logits.shape[:-2], n, dtype=logits.dtype, device=logits.device)
         picks = []
-        first = None
+        first, kept = None, None
         if self.window is not None:
             first = torch.ones(*logits.shape[:-2], self.num_zones, dtype=logits.dtype, device=logits.device)
             first[..., -1] = 0.0
+            kept = self._kept_after(order)
         for i in range(k):
-            gain = None if first is None else self._gain(first, arrival[..., i, :])
+            seen = first if kept is None else torch.minimum(first, kept[..., i, :])
+            gain = None if first is None else self._gain(seen, arrival[..., i, :])
             row = self._adjusted(taken, rows[..., i, :], None if repulsion is None else repulsion[..., i, :], gain,
                                  None if weight is None else weight[..., i, :])
             pick = row.argmax(-1) if greedy else D.Categorical(logits=row).sample()

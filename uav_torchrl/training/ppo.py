@@ -45,7 +45,7 @@ ACTOR_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "trav
 CRITIC_KEYS = ["team_map", "team_cells", ("agents", "team_obs")]
 LOG_PROB_KEY = ("agents", "goal_log_prob")
 TEAM_DEFAULTS = {"decision_every": 10, "cell_stride": 2, "dim": 64, "heads": 4, "conv_channels": 16,
-                 "attention": True, "repulsion": True, "gain": True}
+                 "attention": True, "repulsion": True, "gain": True, "kept_goals": False}
 CREDITS = ("marginal", "team")
 
 
@@ -64,6 +64,8 @@ def make_team_actor(settings: dict, log_prob: bool = True) -> ProbabilisticActor
     if settings["gain"]:
         dist_keys.update(gain_weight=("agents", "gain_weight"), arrival=("agents", "arrival"), window="team_window",
                          cells="team_cells")
+        if settings["kept_goals"]:
+            dist_keys.update(current_goal=("agents", "current_goal"))
     return ProbabilisticActor(
         module, in_keys=dist_keys, out_keys=[GOAL_KEY],
         distribution_class=partial(ExclusiveCategorical, kernel=net.kernel if settings["repulsion"] else None),
@@ -298,10 +300,11 @@ def train_ppo(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None =
     credit = cfg.model.get("credit", "marginal")
     every = p.settings["decision_every"]
     eval_seeds = [cfg.eval.seed_offset + i for i in range(cfg.eval.num_seeds)]
-    if warm is not None:  # the warm start's own policy: validated at frame 0, a candidate for keep-best
+    if counters.frames == 0:  # the initial policy (the decoder's planner, or the warm start's): a keep-best candidate
         metrics: dict[str, float] = {}
         validate_ppo_policy(p, cfg, eval_seeds, counters, metrics)
-        warm["validation_coverage_score"] = metrics["eval/coverage_score"]
+        if warm is not None:
+            warm["validation_coverage_score"] = metrics["eval/coverage_score"]
         log_metrics(logger, metrics, 0)
     next_eval = next_multiple(counters.frames, cfg.eval.every_frames)
     next_ckpt = next_multiple(counters.frames, cfg.checkpoint.every_frames)
