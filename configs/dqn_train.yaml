@@ -28,12 +28,7 @@ env:
   reward: coverage
 
 shaping:                 # potential-based shaping (envs/shaping.py), discounted with loss.gamma
-  weight: 0.0            # > 0: Phi = -weight * (geodesic zone moves to the nearest target zone) / grid_size
-  target: never_covered  # the target zones: never_covered (F_m = 0 so far) or uncovered_now (no UAV covered it in the last slot)
-  move_cost: 0.0         # > 0: this much off a UAV's reward in each slot it moves (not policy-preserving: a tie-breaker against wandering)
-
-time_limit: truncated    # the episode limit for the learner: truncated (bootstrap past step T) or terminal (the return
-                         # ends at T: the navigator observes t / T; envs/shaping.py TimeLimitTerminal)
+  weight: 0.0            # > 0: Phi = -weight * (geodesic zone moves to the nearest never-covered zone) / grid_size
 
 curriculum:
   random_start_fraction: 0.0   # share of training resets that take off at uniform positions (evaluation: eval.env)
@@ -53,7 +48,6 @@ eval:
   final_seed_offset: 200000
   env: {}                # UAVEnvConfig overrides of the evaluation env (default: the training env)
   keep_best: false       # true: the final evaluation (and best_policy.pt) use the weights of the best periodic evaluation
-  weights: online        # target: evaluate (and keep) the soft-updated target network's weights (a Polyak average)
 
 checkpoint:
   every_frames: 50000

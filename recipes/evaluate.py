@@ -8,7 +8,7 @@ episode_reward is the env's reward of the evaluated config (env.reward; the pape
 paper's alpha * SINR): it is reported as episode_reward_<env.reward>, and next to it each checkpoint's
 own training reward (its metrics.json) where there is one.
 
-A trained policy runs with its checkpoint's inputs (observation, views, compass, ...:
+A trained policy runs with its checkpoint's inputs (observation, views, actions:
 evaluation.POLICY_INPUTS) unless the command line sets them. A bad input is one line and exit
 code 2 before any episode; the flight-aware bound of a built-in preset is shipped (no solve).
 Outputs go to the Hydra run folder (printed at the end).

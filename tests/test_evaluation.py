@@ -129,9 +129,9 @@ def test_policy_config_takes_the_checkpoints_inputs_unless_set():
     command line set; the scenario fields (here num_uavs) stay the evaluation's."""
     from uav_torchrl.evaluation import POLICY_INPUTS, policy_config
 
-    trained = UAVEnvConfig.paper(observation="local", view_size=11, compass=True, num_uavs=8).to_dict()
+    trained = UAVEnvConfig.paper(observation="local", view_size=11, coarse_view_size=7, num_uavs=8).to_dict()
     here = UAVEnvConfig.paper(num_uavs=16)
     got = policy_config(here, trained, POLICY_INPUTS["dqn"])
-    assert (got.observation, got.view_size, got.compass, got.num_uavs) == ("local", 11, True, 16)
-    kept = policy_config(here, trained, POLICY_INPUTS["dqn"], explicit={"observation", "compass"})
-    assert (kept.observation, kept.compass, kept.view_size) == ("rss", False, 11)
+    assert (got.observation, got.view_size, got.coarse_view_size, got.num_uavs) == ("local", 11, 7, 16)
+    kept = policy_config(here, trained, POLICY_INPUTS["dqn"], explicit={"observation", "coarse_view_size"})
+    assert (kept.observation, kept.coarse_view_size, kept.view_size) == ("rss", 9, 11)

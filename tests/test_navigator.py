@@ -98,7 +98,7 @@ def test_td_target_max_ranges_over_legal_next_moves(loss_name):
     td = _transition(1, k, torch.ones(1, k, A, dtype=torch.bool), torch.full((1, k, 1), r), action)
     loss(td)
     assert torch.allclose(td["td_error"], torch.full_like(td["td_error"], (1.0 - (r + gamma * 10.0)) ** 2))
-    # a terminal next state (time_limit="terminal" at t = T) gives the target r alone
+    # a terminated next state gives the target r alone
     td = _transition(1, k, torch.ones(1, k, A, dtype=torch.bool), torch.full((1, k, 1), r), action)
     td["next", "agents", "terminated"] = torch.ones(1, k, 1, dtype=torch.bool)
     td["next", "agents", "done"] = torch.ones(1, k, 1, dtype=torch.bool)
@@ -285,101 +285,6 @@ def test_frontier_distance_by_hand():
     assert torch.equal(d, torch.tensor([[6.0, 1.0], [0.0, 0.0]]))
 
 
-def test_frontier_compass_by_hand():
-    """4 x 4 open grid, only zone 15 (row 3, col 3) uncovered: from zone 0 the zones east and north
-    are one move nearer (1), west and south lie outside the hall (0), distance 6 / 8; from zone 5
-    (row 1, col 1) east and north are nearer, west and south farther. Nothing uncovered: every open
-    neighbour is as near (0.5) and the distance is 0."""
-    from uav_torchrl.world.geodesic import frontier_compass, zone_distances
-
-    table = zone_distances(torch.zeros(0, 4), 100.0, 4)
-    uncovered = torch.zeros(2, 16, dtype=torch.bool)
-    uncovered[0, 15] = True
-    c = frontier_compass(torch.tensor([[0, 5], [0, 5]]), uncovered, table, 4)
-    assert torch.equal(c[0, 0], torch.tensor([1.0, 1.0, 0.0, 0.0, 0.75]))
-    assert torch.equal(c[0, 1], torch.tensor([1.0, 1.0, 0.0, 0.0, 0.5]))
-    assert torch.equal(c[1, 0], torch.tensor([0.5, 0.5, 0.0, 0.0, 0.0]))
-    assert torch.equal(c[1, 1], torch.tensor([0.5, 0.5, 0.5, 0.5, 0.0]))
-
-
-def test_frontier_compass_goes_around_a_wall():
-    """The wall of test_geodesic_distance_around_a_wall (x = 250 m, gap at the bottom): from zone
-    (row 31, col 15) to the only uncovered zone, its east neighbour across the wall, 57 moves. East
-    is blocked (0, though that zone is the target), south is one move nearer (1), west farther (0),
-    north outside (0). In a pool the same zones on the open plan (plan_index 0) point east."""
-    from uav_torchrl.world.geodesic import frontier_compass, zone_distances
-
-    g = 32
-    wall = zone_distances(torch.tensor([[250.0, 62.5, 250.0, 500.0]]), 500.0, g)
-    uncovered = torch.zeros(2, g * g, dtype=torch.bool)
-    uncovered[:, 31 * g + 16] = True
-    zone = torch.tensor([[31 * g + 15], [31 * g + 15]])
-    c = frontier_compass(zone[:1], uncovered[:1], wall, g)
-    assert torch.equal(c[0, 0], torch.tensor([0.0, 0.0, 0.0, 1.0, 57 / 64]))
-    pool = torch.stack([zone_distances(torch.zeros(0, 4), 500.0, g), wall])
-    c = frontier_compass(zone, uncovered, pool, g, torch.tensor([0, 1]))
-    assert torch.equal(c[0, 0], torch.tensor([1.0, 0.0, 0.0, 0.0, 1 / 64]))
-    assert torch.equal(c[1, 0], torch.tensor([0.0, 0.0, 0.0, 1.0, 57 / 64]))
-
-
-@pytest.mark.parametrize("floorplan", ["paper_hall", "generated"])
-def test_compass_observation(floorplan):
-    """env.compass=true: ("agents", "observation") has 10 scalars (specced, check_env_specs). At the
-    reset nothing is covered, so every open neighbour is as near (0.5), across a wall 0, and the
-    distance 0. After 40 steps each UAV's distance feature is the brute-force minimum of its BFS
-    distances to the never-covered zones / (2 G)."""
-    from torchrl.envs.utils import check_env_specs
-
-    from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-    from uav_torchrl.world import zone_of
-
-    config = UAVEnvConfig.paper(num_uavs=4, num_antennas=8, observation="local", compass=True,
-                                floorplan=floorplan, plan_pool_size=2, start="random")
-    env = UAVNavigationEnv(config, num_envs=3, seed=0)
-    check_env_specs(env)
-    td = env.reset()
-    obs = td["agents", "observation"]
-    assert obs.shape == (3, 4, 10)
-    assert set(obs[..., 5:9].unique().tolist()) <= {0.0, 0.5}
-    assert torch.all(obs[..., 9] == 0)
-    td = env.rollout(40, break_when_any_done=False)["next"][:, -1]
-    g = config.grid_size
-    col, row = zone_of(td["agents", "position_m"], config.zone_m, g)
-    zone = row * g + col
-    table = env.zone_distance_table()
-    table = table if table.dim() == 3 else table[None].expand(3, -1, -1)
-    plan = td["plan_index"] if floorplan == "generated" else torch.zeros(3, dtype=torch.long)
-    for b in range(3):
-        never = (td["covered_count"][b] == 0).nonzero()[:, 0]
-        for k in range(4):
-            d = table[plan[b], zone[b, k], never].int().min().item()
-            assert td["agents", "observation"][b, k, 9].item() == pytest.approx(min(d / (2 * g), 1.0))
-
-
-def test_role_observation():
-    """env.role=true: a 6th scalar per UAV (specced), uniform in [0, 1): constant through an
-    episode, redrawn at a reset, and drawn after the start positions, which stay those of the env
-    without it. Over 4 x 64 UAVs its mean lies within 4 sigmas of 1/2 (sigma = (1/12 / 256)^0.5)."""
-    from torchrl.envs.utils import check_env_specs
-
-    from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-
-    config = UAVEnvConfig.paper(num_uavs=64, num_antennas=8, observation="local", role=True)
-    check_env_specs(UAVNavigationEnv(config, num_envs=2, seed=1))
-    env = UAVNavigationEnv(config, num_envs=4, seed=0)
-    td = env.reset()
-    role = td["agents", "observation"][..., 5]
-    assert td["agents", "observation"].shape == (4, 64, 6)
-    assert role.min() >= 0 and role.max() < 1 and abs(role.mean().item() - 0.5) < 4 * (1 / 12 / 256) ** 0.5
-    plain = UAVNavigationEnv(config.replace(role=False), num_envs=4, seed=0).reset()
-    assert torch.equal(plain["agents", "position_m"], td["agents", "position_m"])
-    assert torch.equal(plain["agents", "observation"], td["agents", "observation"][..., :5])
-    roll = env.rollout(20, break_when_any_done=False, tensordict=td, auto_reset=False)
-    assert torch.equal(roll["next", "agents", "observation"][..., 5], role[:, None].expand(4, 20, 64))
-    again = env.reset()["agents", "observation"][..., 5]
-    assert not torch.isclose(again, role).any()
-
-
 @pytest.mark.parametrize("fraction", [0.0, 0.5, 1.0])
 def test_start_curriculum_mixes_random_and_above_bs_starts(fraction):
     """StartCurriculum(f): a share f of the scenarios start away from the BSs (the paper's take-off
@@ -425,12 +330,6 @@ def test_one_checkpoint_loads_for_other_num_uavs_and_floorplans(tmp_path):
         assert torch.allclose(td["agents", "action_value"][mask], expect[mask], atol=1e-6)
         legal = torch.gather(a["action_mask"], -1, td["agents", "action"][..., None])
         assert legal.all()
-    # a checkpoint trained without the compass, in an env with it: refused, naming the option
-    compass_env = UAVNavigationEnv(train_cfg.replace(compass=True), num_envs=1, seed=1)
-    with pytest.raises(ValueError, match="env.compass=false"):
-        load_policy(path, compass_env)
-    with pytest.raises(ValueError, match="env.role=false"):
-        load_policy(path, UAVNavigationEnv(train_cfg.replace(role=True), num_envs=1, seed=1))
 
 
 def test_potential_shaping_telescopes():
@@ -451,52 +350,24 @@ def test_potential_shaping_telescopes():
     assert (roll["next", "agents", "potential"] <= 0).all() and (roll["next", "agents", "potential"] < 0).any()
 
 
-def test_terminal_time_limit_ends_the_return_and_the_potential():
-    """time_limit="terminal": only the last slot (t = T) is flagged terminated, team and per UAV, and
-    none is truncated; Phi(s_T) = 0, so with gamma = 1 the shaping terms of the episode sum to exactly
-    -Phi(s_0) = 0 (the shaped return equals the plain one). The default keeps the env's truncation."""
-    from uav_torchrl.envs import UAVEnvConfig
-    from uav_torchrl.training.builders import make_env
-
-    config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal", episode_steps=30)
-    env = make_env(config, 2, seed=0, shaping_weight=2.0, gamma=1.0, time_limit="terminal")
-    roll = env.rollout(30, break_when_any_done=False)
-    nxt = roll["next"]
-    last = torch.arange(30) == 29
-    for prefix, shape in (((), (2, 30, 1)), (("agents",), (2, 30, 3, 1))):
-        terminated = nxt[(*prefix, "terminated")]
-        assert terminated.shape == shape
-        assert torch.equal(terminated, last.view(1, 30, *[1] * (len(shape) - 2)).expand(shape))
-        assert not nxt[(*prefix, "truncated")].any()
-        assert torch.equal(nxt[(*prefix, "done")], terminated)
-    assert torch.equal(nxt["agents", "potential"][:, -1], torch.zeros(2, 3, 1))
-    assert (nxt["agents", "potential"][:, :-1] < 0).any()  # the potential is not 0 along the way
-    assert torch.allclose(nxt["reward"].sum(1), nxt["episode_reward"][:, -1], atol=1e-4)
-    plain = make_env(config, 2, seed=0).rollout(30, break_when_any_done=False)["next"]
-    assert plain["truncated"][:, -1].all() and not plain["terminated"].any()
-    with pytest.raises(ValueError, match="time_limit"):
-        make_env(config, 2, time_limit="never")
-
-
-def test_uncovered_now_potential_by_brute_force():
-    """shaping.target=uncovered_now on the open hall (geodesic = Manhattan distance in zones): after
-    each slot Phi_k = -w d / G with d the fewest zone moves from UAV k's zone to a zone whose F_m did
-    not grow in that slot (brute force over all zones); 0 at the reset; the terms telescope."""
+def test_potential_by_brute_force():
+    """The open hall (geodesic = Manhattan distance in zones): after each slot Phi_k = -w d / G with d
+    the fewest zone moves from UAV k's zone to a zone never covered so far (F_m = 0; brute force over
+    all zones); 0 at the reset; the terms telescope."""
     from uav_torchrl.envs import UAVEnvConfig
     from uav_torchrl.training.builders import make_env
 
     config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal",
                                 episode_steps=12, floorplan="open")
-    env = make_env(config, 2, seed=1, shaping_weight=2.0, gamma=1.0, shaping_target="uncovered_now")
+    env = make_env(config, 2, seed=1, shaping_weight=2.0, gamma=1.0)
     td = env.reset()
     assert torch.equal(td["agents", "potential"], torch.zeros(2, 3, 1))
     roll = env.rollout(12, break_when_any_done=False, tensordict=td, auto_reset=False)
     g, zone_m = config.grid_size, config.area_m / config.grid_size
-    before = torch.cat([td["covered_count"][:, None], roll["next", "covered_count"][:, :-1]], 1)
-    assert (roll["next", "covered_count"] > before).any()  # some zones are covered
+    assert (roll["next", "covered_count"] > 0).any()  # some zones are covered
     for b in range(2):
         for t in range(12):
-            targets = (roll["next", "covered_count"][b, t] <= before[b, t]).nonzero()[:, 0].tolist()
+            targets = (roll["next", "covered_count"][b, t] == 0).nonzero()[:, 0].tolist()
             for k in range(3):
                 x, y = (roll["next", "agents", "position_m"][b, t, k] / zone_m).floor().long().clamp(0, g - 1).tolist()
                 d = min((abs(m % g - x) + abs(m // g - y) for m in targets), default=0)
@@ -507,9 +378,9 @@ def test_uncovered_now_potential_by_brute_force():
     assert (roll["next", "agents", "potential"] < 0).any()
 
 
-def test_uncovered_now_potential_survives_a_partial_reset():
+def test_potential_survives_a_partial_reset():
     """A partial reset ("_reset" = [True, False]) restarts scenario 0 with Phi = 0 (nothing covered
-    yet) and leaves scenario 1's potential as it was: its last slot's coverage is not forgotten."""
+    yet) and leaves scenario 1's potential as it was: its coverage so far is not forgotten."""
     from torchrl.envs.utils import step_mdp
 
     from uav_torchrl.envs import UAVEnvConfig
@@ -517,7 +388,7 @@ def test_uncovered_now_potential_survives_a_partial_reset():
 
     config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal",
                                 episode_steps=12, floorplan="open")
-    env = make_env(config, 2, seed=1, shaping_weight=2.0, gamma=1.0, shaping_target="uncovered_now")
+    env = make_env(config, 2, seed=1, shaping_weight=2.0, gamma=1.0)
     td = env.reset()
     g = torch.Generator().manual_seed(0)
     for _ in range(4):
@@ -529,21 +400,6 @@ def test_uncovered_now_potential_survives_a_partial_reset():
     out = env.reset(td)
     assert torch.equal(out["agents", "potential"][0], torch.zeros(3, 1))
     assert torch.equal(out["agents", "potential"][1], before[1])
-
-
-def test_move_cost_charges_exactly_the_moves():
-    """shaping.move_cost=c: over a random rollout, the team's training reward is the env's own
-    reward minus c times the number of (UAV, slot) pairs whose action was not hover (0)."""
-    from uav_torchrl.envs import UAVEnvConfig
-    from uav_torchrl.training.builders import make_env
-
-    config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal", episode_steps=20)
-    env = make_env(config, 2, seed=0, move_cost=0.25)
-    roll = env.rollout(20, break_when_any_done=False)
-    moves = (roll["agents", "action"] != 0).sum((1, 2)).float()  # [2]: moves per scenario over the episode
-    assert 0 < moves.min() and moves.max() < 20 * 3  # random actions: some hovers, some moves
-    charged = roll["next", "episode_reward"][:, -1, 0] - roll["next", "reward"].sum((1, 2))
-    assert torch.allclose(charged, 0.25 * moves, atol=1e-4)
 
 
 def test_plan_curriculum_and_shaping_on_a_pool():

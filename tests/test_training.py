@@ -260,7 +260,7 @@ def test_keep_best_selects_the_best_periodic_evaluation(tmp_path):
     scores = {h["frames"]: h["coverage_score"] for h in ckpt["history"]["eval"]}
     assert sorted(scores) == [64, 128, 192, 256, 320, 384]
     first_best = max(scores, key=lambda f: (scores[f], -f))  # the earliest of the best
-    assert metrics["selected"] == {"file": "best_policy.pt", "frames": first_best, "weights": "online",
+    assert metrics["selected"] == {"file": "best_policy.pt", "frames": first_best,
                                    "validation_coverage_score": pytest.approx(scores[first_best])}
     config = make_env_config(cfg.env)
     env = UAVNavigationEnv(config, num_envs=1, seed=0)
@@ -269,27 +269,6 @@ def test_keep_best_selects_the_best_periodic_evaluation(tmp_path):
     best = torch.load(tmp_path / "best_policy.pt", weights_only=True)
     assert any(not torch.equal(best["model"][k], ckpt["model"][k]) for k in best["model"]) or first_best == 384
     assert ckpt["frames"] == 384  # the resumable state is the last one
-
-
-def test_eval_weights_target_evaluates_and_delivers_the_target_network(tmp_path):
-    """eval.weights=target: the periodic evaluations use the soft-updated target network, and the run's
-    policy (best_policy.pt, the latest evaluation's weights without keep_best) is exactly the target
-    network of the last state, not the online network; its recorded score is recomputed here."""
-    cfg = cfg_for("eval.every_frames=128", "eval.weights=target", "eval.seed_offset=400000", "eval.num_seeds=2",
-                  "collector.total_frames=384")
-    metrics = train(cfg, str(tmp_path), progress=False)
-    assert metrics["selected"]["frames"] == 384 and metrics["selected"]["weights"] == "target"
-    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
-    delivered = torch.load(tmp_path / "best_policy.pt", weights_only=True)["model"]
-    target = {k.split("module.0.module.", 1)[1]: v for k, v in ckpt["loss"].items()
-              if k.startswith("target_value_network_params.")}
-    for name, value in delivered.items():
-        assert torch.equal(value, target[name]), name
-    assert any(not torch.equal(delivered[k], ckpt["model"][k]) for k in delivered)  # online != target
-    config = make_env_config(cfg.env)
-    again = evaluate_policy(load_policy(str(tmp_path / "best_policy.pt"), UAVNavigationEnv(config, num_envs=1, seed=0)),
-                            config, seeds=[400000, 400001])
-    assert again["mean"]["coverage_score"] == pytest.approx(metrics["selected"]["validation_coverage_score"], abs=1e-6)
 
 
 def test_lr_end_decays_the_learning_rate_linearly_over_the_frames(tmp_path):
@@ -305,7 +284,6 @@ def test_lr_end_decays_the_learning_rate_linearly_over_the_frames(tmp_path):
 @pytest.mark.parametrize(
     "overrides, message",
     [
-        (["eval.weights=ema"], "eval.weights='ema': allowed values are online, target"),
         (["optim.lr_end=-1"], r"optim.lr_end=-1: must be null \(constant learning rate\) or a number >= 0"),
         (["collector.total_frames=-5"], "collector.total_frames=-5: must be a positive integer"),
         (["collector.frames_per_batch=60"], "must be a multiple of collector.num_envs=8"),

@@ -216,9 +216,7 @@ def test_bad_view_config_raises():
     for overrides, needle in (
         ({"view_size": 14}, "view_size=14"), ({"coarse_view_size": 0}, "coarse_view_size=0"),
         ({"view_cell_m": 5.0}, "view_cell_m=5.0"), ({"coarse_cell_m": 31.25}, "coarse_cell_m=31.25"),
-        ({"observation": "ego"}, "observation='ego'"), ({"compass": 1}, "compass=1"),
-        ({"compass": True, "observation": "map"}, "needs observation='local'"),
-        ({"role": "yes"}, "role='yes'"), ({"role": True, "observation": "rss"}, "needs observation='local'"),
+        ({"observation": "ego"}, "observation='ego'"),
     ):
         with pytest.raises(ValueError, match=re_escape(needle)):
             make_env(**overrides)

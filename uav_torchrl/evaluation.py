@@ -215,10 +215,10 @@ def evaluate_policy(
 
 
 POLICY_INPUTS = {
-    "dqn": ("observation", "view_size", "view_cell_m", "coarse_view_size", "coarse_cell_m", "compass", "role", "num_actions"),
+    "dqn": ("observation", "view_size", "view_cell_m", "coarse_view_size", "coarse_cell_m", "num_actions"),
     "drl_ec3": ("action_mode", "state"),
 }
-"""The env fields a learned policy's network reads or writes (its observation, views, extra scalars,
+"""The env fields a learned policy's network reads or writes (its observation, views, state,
 actions): evaluated as it was trained unless the command line sets them."""
 
 

@@ -56,11 +56,7 @@ class UAVEnvConfig:
 
     observation: "rss" (the paper's input), "map" (zone map) or "local" (per-UAV egocentric views:
     a fine view of view_size^2 cells of view_cell_m, and a coarse view of coarse_view_size^2 cells
-    of coarse_cell_m covering the whole hall; see docs/environment.md). compass (local only): 5 more
-    per-UAV scalars, the way to the nearest never-covered zone around the walls
-    (``world.geodesic.frontier_compass``). role (local only): one more per-UAV scalar, a number
-    drawn uniformly in [0, 1) for each UAV at every reset and kept through the episode, so that
-    UAVs with the same view can act differently under one shared network.
+    of coarse_cell_m covering the whole hall; see docs/environment.md).
 
     floorplan: a built-in plan's name, a path to a YAML file, or "generated": procedural halls
     (``world.generate``), a pool of ``plan_pool_size`` plans built once, when the env is made,
@@ -103,8 +99,6 @@ class UAVEnvConfig:
     view_cell_m: float = 7.8125
     coarse_view_size: int = 9
     coarse_cell_m: float = 109.375
-    compass: bool = False
-    role: bool = False
     plan_pool_size: int = 16
     plan_pool_seed: int | None = None
     ec3_border_penalty: float = 1.0
@@ -207,11 +201,6 @@ def _validate(c: UAVEnvConfig) -> None:
         value = getattr(c, name)
         if not isinstance(value, int) or isinstance(value, bool) or value < 1 or value % 2 == 0:
             _fail(name, value, "must be an odd integer >= 1 (the UAV sits in the centre cell)")
-    for name in ("compass", "role"):
-        if not isinstance(getattr(c, name), bool):
-            _fail(name, getattr(c, name), "must be true or false")
-        if getattr(c, name) and c.observation != "local":
-            _fail(name, getattr(c, name), f"needs observation='local' (got {c.observation!r})")
     if c.observation == "local":  # the cell sizes only matter (and are only checked) for the views
         per_zone = c.zone_m / c.view_cell_m if c.view_cell_m > 0 else 0.0
         if not (per_zone >= 1 and abs(per_zone - round(per_zone)) < 1e-6):

@@ -2,22 +2,9 @@
 
 PotentialShaping (Ng, Harada & Russell 1999): each UAV's reward gains gamma * Phi(s') - Phi(s)
 with Phi_k(s) = -weight * d_k / G, d_k the geodesic distance in zone moves from UAV k's zone to
-the nearest target zone (d = 0 where there is none), G the grid size. Target "never_covered":
-the zones not yet covered in this episode (F_m = 0); "uncovered_now": the zones no UAV covered in
-the last slot (F_m did not grow; every zone at the reset), which stops pulling a UAV on once its
-own disk is covered: it points away from the other UAVs' disks, not on to fresh ground. A
-potential-based term changes every policy's return by -Phi(s_0) only, so the optimal policy
-stays optimal. The team reward gains the sum over UAVs.
-
-MoveCost: each UAV's reward loses ``cost`` in every slot where it chose a move (not hover), the
-team reward the sum; unlike the potential this changes the optimal policy (it prefers hovering
-whenever a move gains less than ``cost``): a tie-breaker against wandering.
-
-TimeLimitTerminal: the episode limit becomes a termination for the learner: at step T the
-"terminated" flags (team and per UAV) are set and "truncated" cleared, so TD targets stop there
-instead of bootstrapping past the end. Right where the policy observes t / T (the navigator's
-scalars): its return is then the finite-horizon sum the coverage score counts. PotentialShaping
-sets Phi = 0 at a terminal state, which keeps the shaped optimal policy the same (Ng et al.).
+the nearest zone not yet covered in this episode (F_m = 0; d = 0 where there is none), G the grid
+size. A potential-based term changes every policy's return by -Phi(s_0) only, so the optimal
+policy stays optimal. The team reward gains the sum over UAVs.
 
 StartCurriculum: at each reset, a fraction ``random_fraction`` of the scenarios take off at
 uniform wall-free positions, the rest at the configured start (the paper's: above the BSs).
@@ -34,10 +21,9 @@ from torchrl.envs import Transform
 from uav_torchrl.world import zone_of
 from uav_torchrl.world.geodesic import frontier_distance
 
-__all__ = ["MoveCost", "PotentialShaping", "StartCurriculum", "TimeLimitTerminal", "frontier_distance", "mix_plan_pool"]
+__all__ = ["PotentialShaping", "StartCurriculum", "frontier_distance", "mix_plan_pool"]
 
 POTENTIAL_KEY = ("agents", "potential")
-SHAPING_TARGETS = ("never_covered", "uncovered_now")
 
 
 class PotentialShaping(Transform):
@@ -46,13 +32,11 @@ class PotentialShaping(Transform):
     Reads "covered_count" [B, M] and ("agents", "position_m"); keeps Phi in ("agents", "potential").
     """
 
-    def __init__(self, gamma: float, weight: float = 1.0, target: str = "never_covered"):
+    def __init__(self, gamma: float, weight: float = 1.0):
         super().__init__()
         if not 0.0 < gamma <= 1.0:
             raise ValueError(f"shaping gamma={gamma!r}: must lie in (0, 1]")
-        if target not in SHAPING_TARGETS:
-            raise ValueError(f"shaping.target={target!r}: must be one of {SHAPING_TARGETS}")
-        self.gamma, self.weight, self.target = float(gamma), float(weight), target
+        self.gamma, self.weight = float(gamma), float(weight)
 
     def _base(self):
         env = self.parent
@@ -62,21 +46,14 @@ class PotentialShaping(Transform):
         """The env's geodesic zone distances: [M, M] for a fixed plan, [P, M, M] for a pool."""
         return self._base().zone_distance_table()
 
-    def potential(self, td: TensorDictBase, previous: TensorDictBase | None = None) -> torch.Tensor:
-        """Phi [B, K, 1] of the state in td; target "uncovered_now" compares its F_m with ``previous``'s
-        (None: a reset, nothing covered yet)."""
+    def potential(self, td: TensorDictBase) -> torch.Tensor:
+        """Phi [B, K, 1] of the state in td."""
         c = self._base().config
         covered = td.get("covered_count", None)
         if covered is None:
             raise ValueError("env.shaping needs the env key 'covered_count' (env.observation=local)")
-        if self.target == "never_covered":
-            target = covered == 0
-        elif previous is None:
-            target = torch.ones_like(covered, dtype=torch.bool)
-        else:
-            target = covered <= previous.get("covered_count")
         col, row = zone_of(td.get(("agents", "position_m")), c.zone_m, c.grid_size)
-        d = frontier_distance(row * c.grid_size + col, target, self.table(), td.get("plan_index", None))
+        d = frontier_distance(row * c.grid_size + col, covered == 0, self.table(), td.get("plan_index", None))
         return (-self.weight * d / c.grid_size)[..., None]  # [B, K, 1]
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
@@ -85,10 +62,7 @@ class PotentialShaping(Transform):
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        phi_next = self.potential(next_tensordict, tensordict)
-        terminated = next_tensordict.get(("agents", "terminated"), None)
-        if terminated is not None:  # Phi = 0 at a terminal state
-            phi_next = torch.where(terminated, torch.zeros_like(phi_next), phi_next)
+        phi_next = self.potential(next_tensordict)
         bonus = self.gamma * phi_next - tensordict.get(POTENTIAL_KEY)
         next_tensordict.set(("agents", "reward"), next_tensordict.get(("agents", "reward")) + bonus)
         next_tensordict.set("reward", next_tensordict.get("reward") + bonus.sum(-2))
@@ -99,35 +73,6 @@ class PotentialShaping(Transform):
         agents = observation_spec["agents"]
         agents[POTENTIAL_KEY[1]] = Unbounded(shape=(*agents.shape, 1), device=observation_spec.device)
         return observation_spec
-
-
-class MoveCost(Transform):
-    """Subtracts ``cost`` from ("agents", "reward") [B, K, 1] where ("agents", "action") [B, K] is not
-    0 (hover), and the sum over UAVs from the team "reward" [B, 1] (module docstring)."""
-
-    def __init__(self, cost: float):
-        super().__init__()
-        if not cost >= 0.0:
-            raise ValueError(f"shaping.move_cost={cost!r}: must be >= 0")
-        self.cost = float(cost)
-
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        moved = (tensordict.get(("agents", "action")) != 0).to(next_tensordict.get("reward").dtype)[..., None]
-        next_tensordict.set(("agents", "reward"), next_tensordict.get(("agents", "reward")) - self.cost * moved)
-        next_tensordict.set("reward", next_tensordict.get("reward") - self.cost * moved.sum(-2))
-        return next_tensordict
-
-
-class TimeLimitTerminal(Transform):
-    """Where "truncated" [B, 1] (and ("agents", "truncated") [B, K, 1]) is set, sets "terminated"
-    and clears "truncated"; "done" is unchanged (module docstring). Goes before PotentialShaping."""
-
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        for prefix in ((), ("agents",)):
-            truncated = next_tensordict.get((*prefix, "truncated"))
-            next_tensordict.set((*prefix, "terminated"), next_tensordict.get((*prefix, "terminated")) | truncated)
-            next_tensordict.set((*prefix, "truncated"), torch.zeros_like(truncated))
-        return next_tensordict
 
 
 class StartCurriculum(Transform):

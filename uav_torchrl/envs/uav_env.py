@@ -21,7 +21,7 @@ from uav_torchrl.envs.config import HISTORY_SLOTS, UAVEnvConfig
 from uav_torchrl.envs.views import COARSE_CHANNELS, FINE_CHANNELS, local_views, scale_sinr, update_link_map, view_tables
 from uav_torchrl.world.floorplan import point_segment_distance_m
 from uav_torchrl.world.generate import GENERATED, PlanPool, plan_pool
-from uav_torchrl.world.geodesic import COMPASS_FEATURES, frontier_compass, zone_distances
+from uav_torchrl.world.geodesic import zone_distances
 from uav_torchrl.world import (
     action_directions,
     clip_move,
@@ -40,15 +40,12 @@ from uav_torchrl.world import (
 )
 
 AGENT_FEATURES = 4  # per-UAV inputs: x / area, y / area, scaled RSS, link ok
-LOCAL_FEATURES = 5  # observation="local": x / area, y / area, t / T, scaled SINR, link ok (+ compass, role)
+LOCAL_FEATURES = 5  # observation="local": x / area, y / area, t / T, scaled SINR, link ok
 
 
 def agent_features(config: UAVEnvConfig) -> int:
-    """Per-UAV scalars in ("agents", "observation"): 4; observation="local" 5, + 5 with the compass,
-    + 1 with the role."""
-    if config.observation != "local":
-        return AGENT_FEATURES
-    return LOCAL_FEATURES + (COMPASS_FEATURES if config.compass else 0) + int(config.role)
+    """Per-UAV scalars in ("agents", "observation"): 4; observation="local" 5."""
+    return LOCAL_FEATURES if config.observation == "local" else AGENT_FEATURES
 
 
 def state_size(config: UAVEnvConfig) -> int:
@@ -119,7 +116,7 @@ class UAVNavigationEnv(EnvBase):
         self.view_tables = None  # for generated plans: the pool's, built by set_plan_pool
         if c.observation == "local" and not self.generated:
             self.view_tables = view_tables(floorplan.walls_m, c).to(dev)
-        self._zone_table = None  # zone_distance_table(), built on first use (compass, shaping)
+        self._zone_table = None  # zone_distance_table(), built on first use (shaping)
         self.bs_xy_m, self.broadside_rad = base_stations(c, dev)
         self.noise_w = physics.noise_power_w(c.bandwidth_hz, c.noise_figure_db)
         self.sinr_threshold = 10.0 ** (c.sinr_threshold_db / 10.0)
@@ -377,15 +374,6 @@ class UAVNavigationEnv(EnvBase):
             time = (self._state["steps"] / c.episode_steps)[:, None].expand(B, K)
             sinr = scale_sinr(10.0 * torch.log10(link["sinr"]))
             agent_obs = torch.stack([position_m[..., 0] / c.area_m, position_m[..., 1] / c.area_m, time, sinr, link_ok], -1)
-            if c.compass:
-                col, row = zone_of(position_m, c.zone_m, c.grid_size)
-                compass = frontier_compass(
-                    row * c.grid_size + col, self._state["covered_count"] == 0, self.zone_distance_table(), c.grid_size,
-                    self.plan_index,
-                )
-                agent_obs = torch.cat([agent_obs, compass], -1)
-            if c.role:
-                agent_obs = torch.cat([agent_obs, self._state["role"][..., None]], -1)
             return None, agent_obs, agent_obs.transpose(1, 2).reshape(B, -1)
         agent_obs = torch.stack(
             [position_m[..., 0] / c.area_m, position_m[..., 1] / c.area_m, rss_scaled, link_ok], dim=-1
@@ -488,8 +476,6 @@ class UAVNavigationEnv(EnvBase):
         if c.observation == "local":
             fresh["plan_index"] = self.plan_index.clone() if self.generated else torch.zeros(B, dtype=torch.long, device=dev)
             fresh["link_map"] = self._link_map(torch.zeros(B, c.num_zones, device=dev), position_m, link)
-        if c.role:  # drawn after the start positions, so the role leaves them as they were
-            fresh["role"] = torch.rand(B, K, generator=self._generator, device=dev)
         previous, self._state = self._state, fresh
         covered = torch.zeros(B, c.num_zones, dtype=torch.bool, device=dev)
         out = self._slot_outputs(position_m, link, covered, torch.zeros(B, K, dtype=torch.bool, device=dev), None)

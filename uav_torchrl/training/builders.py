@@ -16,7 +16,7 @@ from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-from uav_torchrl.envs.shaping import MoveCost, PotentialShaping, StartCurriculum, TimeLimitTerminal, mix_plan_pool
+from uav_torchrl.envs.shaping import PotentialShaping, StartCurriculum, mix_plan_pool
 from uav_torchrl.models import NavigatorQNet, PaperQNet
 from uav_torchrl.objectives import get_loss_entry, import_object, make_loss as _make_loss
 from uav_torchrl.training.replay import replay_transforms
@@ -87,40 +87,27 @@ def make_env_config(env_cfg: Mapping[str, Any]) -> UAVEnvConfig:
     return UAVEnvConfig.paper(**dict(env_cfg))
 
 
-TIME_LIMITS = ("truncated", "terminal")  # how the learner sees the episode limit (make_env)
-
-
 def make_env(
     config: UAVEnvConfig, num_envs: int, device: str = "cpu", seed: int = 0, *,
     shaping_weight: float = 0.0, gamma: float = 0.99, random_start_fraction: float = 0.0,
-    fixed_plans: tuple[str, ...] = (), fixed_plan_share: float = 0.0, move_cost: float = 0.0,
-    shaping_target: str = "never_covered", time_limit: str = "truncated",
+    fixed_plans: tuple[str, ...] = (), fixed_plan_share: float = 0.0,
 ) -> TransformedEnv:
     """The batched env with an episode-return counter ("episode_reward", the env's team reward).
 
     Training options, each a TorchRL transform (envs/shaping.py): ``random_start_fraction`` > 0
     (StartCurriculum: that share of the resets take off at uniform positions) and
-    ``shaping_weight`` > 0 (PotentialShaping towards ``shaping_target`` with discount ``gamma``;
-    after RewardSum, so "episode_reward" stays the env's own reward); ``fixed_plans`` with ``fixed_plan_share`` > 0
-    (floorplan="generated": that share of the pool replaced by the named plans, mix_plan_pool);
-    ``move_cost`` > 0 (MoveCost: that much off a UAV's reward in each slot it moves; after
-    RewardSum too); ``time_limit="terminal"`` (TimeLimitTerminal: step T ends the return instead of
-    being bootstrapped; before the shaping) or "truncated" (the env's own flags).
+    ``shaping_weight`` > 0 (PotentialShaping with discount ``gamma``; after RewardSum, so
+    "episode_reward" stays the env's own reward); ``fixed_plans`` with ``fixed_plan_share`` > 0
+    (floorplan="generated": that share of the pool replaced by the named plans, mix_plan_pool).
     """
-    if time_limit not in TIME_LIMITS:
-        raise ValueError(f"time_limit={time_limit!r}: must be one of {TIME_LIMITS}")
     env = UAVNavigationEnv(config, num_envs=num_envs, device=device, seed=seed)
     if fixed_plan_share > 0 and fixed_plans:
         mix_plan_pool(env, list(fixed_plans), fixed_plan_share)
     transforms = [RewardSum(in_keys=["reward"], out_keys=["episode_reward"])]
     if random_start_fraction > 0:
         transforms.insert(0, StartCurriculum(random_start_fraction, seed=seed))
-    if time_limit == "terminal":
-        transforms.append(TimeLimitTerminal())
     if shaping_weight > 0:
-        transforms.append(PotentialShaping(gamma, shaping_weight, shaping_target))
-    if move_cost > 0:
-        transforms.append(MoveCost(move_cost))
+        transforms.append(PotentialShaping(gamma, shaping_weight))
     return TransformedEnv(env, Compose(*transforms))
 
 

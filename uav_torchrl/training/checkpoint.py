@@ -21,6 +21,10 @@ FORMAT = 1
 SHAPE_FIELDS = ("num_uavs", "num_actions", "observation", "action_mode")
 # The navigator's network does not depend on num_uavs or the floor plan (its view shapes are checked too).
 NAVIGATOR_FIELDS = ("num_actions", "observation", "action_mode")
+# Options removed since (measured, documented, not shipped: docs/training.md "Removed options"), each
+# with its default, the value it held in a run that did not use it. An old checkpoint loads without them.
+REMOVED_OPTIONS = {"eval.weights": "online", "shaping.target": "never_covered", "shaping.move_cost": 0.0,
+                   "time_limit": "truncated", "env.compass": False, "env.role": False}
 
 
 def save_checkpoint(state: dict[str, Any], path: str) -> None:
@@ -42,7 +46,24 @@ def load_checkpoint(path: str) -> dict[str, Any]:
         raise ValueError(f"checkpoint {path!r} cannot be read: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or "env_config" not in ckpt:
         raise ValueError(f"checkpoint {path!r} is not a uav_torchrl training checkpoint (format {FORMAT})")
+    drop_removed_options(ckpt, path)
     return ckpt
+
+
+def drop_removed_options(ckpt: dict[str, Any], path: str) -> None:
+    """Deletes every REMOVED_OPTIONS key from ckpt["cfg"] (and the env.* ones from ckpt["env_config"])
+    where it holds its default; another value (the run used the option) is a one-line ValueError."""
+    for key, default in REMOVED_OPTIONS.items():
+        *parents, leaf = key.split(".")
+        tree = ckpt.get("cfg") or {}
+        for part in parents:
+            tree = tree.get(part) if isinstance(tree, dict) else None
+        for place in (tree, ckpt["env_config"] if parents == ["env"] else None):
+            if isinstance(place, dict) and leaf in place:
+                if place[leaf] != default:
+                    raise ValueError(f"checkpoint {path!r} was trained with {key}={place[leaf]!r}, an option this "
+                                     f"version removed (docs/training.md, Removed options); only {default!r} loads")
+                del place[leaf]
 
 
 def check_compatible(ckpt_env: dict[str, Any], config: UAVEnvConfig, path: str, fields=SHAPE_FIELDS) -> None:
@@ -78,13 +99,6 @@ def load_policy(checkpoint_path: str, env) -> TensorDictModule:
     if model_name(model_cfg) == "navigator":
         # the shared per-UAV network: any num_uavs, any floor plan; the inputs' shapes must agree
         check_compatible(ckpt["env_config"], config, checkpoint_path, NAVIGATOR_FIELDS)
-        for option in ("compass", "role"):  # the optional scalars must match (their count alone may not)
-            trained = bool(ckpt["env_config"].get(option, False))
-            if trained != getattr(config, option):
-                raise ValueError(
-                    f"checkpoint {checkpoint_path!r} was trained with {option}={trained}; evaluate it with "
-                    f"env.{option}={str(trained).lower()} (the env has {option}={getattr(config, option)})"
-                )
         now = navigator_shapes(base.observation_spec)
         diff = [f"{k}: checkpoint {model_cfg[k]!r} vs env {now[k]!r}" for k in now if list_or(model_cfg[k]) != list_or(now[k])]
         if diff:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import importlib
 import os
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -98,8 +97,6 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"optim.num_updates={cfg.optim.num_updates!r}: must be an integer >= 0")
     if cfg.optim.name not in ("adam", "sgd"):
         raise ValueError(f"unknown optimizer {cfg.optim.name!r}; available: ['adam', 'sgd']")
-    if cfg.eval.get("weights", "online") not in ("online", "target"):
-        raise ValueError(f"eval.weights={cfg.eval.get('weights')!r}: allowed values are online, target")
     lr_end = cfg.optim.get("lr_end")
     if lr_end is not None and not (isinstance(lr_end, (int, float)) and 0 <= lr_end):
         raise ValueError(f"optim.lr_end={lr_end!r}: must be null (constant learning rate) or a number >= 0")
@@ -131,9 +128,6 @@ def env_options(cfg: DictConfig) -> dict[str, Any]:
     shaping, curriculum = cfg.get("shaping", {}), cfg.get("curriculum", {})
     return {
         "shaping_weight": float(shaping.get("weight", 0.0)), "gamma": float(cfg.loss.gamma),
-        "move_cost": float(shaping.get("move_cost", 0.0)),
-        "shaping_target": str(shaping.get("target", "never_covered")),
-        "time_limit": str(cfg.get("time_limit", "truncated")),
         "random_start_fraction": float(curriculum.get("random_start_fraction", 0.0)),
         "fixed_plans": tuple(curriculum.get("fixed_plans", ()) or ()),
         "fixed_plan_share": float(curriculum.get("fixed_plan_share", 0.0)),
@@ -354,14 +348,9 @@ def train_dqn(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None =
 
 
 def validate_dqn(p: DQNParts, cfg: DictConfig, counters: RunCounters, metrics: dict, eval_seeds: list[int]) -> None:
-    """phases.validate_and_select with the evaluated weights (eval.weights) swapped in; the kept
-    weights: the best evaluation's (eval.keep_best) or, with eval.weights=target alone, the latest's."""
-    keep_best, weights = bool(cfg.eval.get("keep_best", False)), cfg.eval.get("weights", "online")
-    if not keep_best:
-        counters.best = None
-    with evaluated_weights(p, weights):
-        validate_and_select(p.actor, p.eval_config, eval_seeds, cfg.device, counters.frames, metrics, counters,
-                            p.qnet if keep_best or weights != "online" else None)
+    """phases.validate_and_select of the greedy Q-policy (eval.keep_best keeps the best evaluation's weights)."""
+    validate_and_select(p.actor, p.eval_config, eval_seeds, cfg.device, counters.frames, metrics, counters,
+                        p.qnet if cfg.eval.get("keep_best", False) else None)
 
 
 def finish_dqn(p: DQNParts, cfg: DictConfig, run_dir: str, logger, record: dict, counters: RunCounters,
@@ -369,9 +358,8 @@ def finish_dqn(p: DQNParts, cfg: DictConfig, run_dir: str, logger, record: dict,
     """The final greedy evaluation (phases.finish_run) of the kept policy: the selected weights if any."""
     run_info = {"frames": counters.frames, "updates": counters.updates, "train_time_s": train_time_s,
                 "loss": cfg.loss.name, "buffer_bytes_per_frame": buffer_bytes_per_frame(p.rb)}
-    if counters.best is not None:  # eval.keep_best or eval.weights=target: the evaluated weights are the run's policy
-        run_info["selected"] = {**select_best(counters.best, p.qnet, record, "model", run_dir),
-                                "weights": cfg.eval.get("weights", "online")}
+    if counters.best is not None:  # eval.keep_best: the best evaluation's weights are the run's policy
+        run_info["selected"] = select_best(counters.best, p.qnet, record, "model", run_dir)
     return finish_run(
         p.actor, p.eval_config, cfg, cfg.device, run_dir, logger, counters.history, run_info=run_info,
         title=f"{cfg.loss.name}, {p.env_config.observation} observation, K={p.env_config.num_uavs}",
@@ -399,12 +387,3 @@ def buffer_bytes_per_frame(rb) -> float:
         return float("nan")
     total = sum(v.nbytes for v in storage.values(True, True) if isinstance(v, torch.Tensor))
     return total / max(rb.storage.max_size, 1)
-
-
-def evaluated_weights(p: DQNParts, weights: str):
-    """The weights a greedy evaluation uses: the online network's ("online": as they are), or for
-    "target" the soft-updated target network's (a Polyak average of the online weights over the
-    last ~1 / tau updates), swapped in for the ``with`` block."""
-    if weights == "target":
-        return p.loss.target_value_network_params.to_module(p.actor)
-    return nullcontext()
