@@ -17,6 +17,7 @@ model:
   attention: true          # false: no self- or cross-attention (the ablation)
   repulsion: true          # false: decoding masks taken cells only (no loss of value for overlapping disks)
   gain: true               # false: no coverage gain in the decoding (the GA's placement fitness, one UAV at a time)
+  gain_init: 30.0          # the gain's weight at the start (sharper: the sampled goals closer to the greedy ones)
   kept_goals: true         # each UAV's coverage gain also counts the goals that the UAVs decoded after it keep flying
   credit: marginal         # each UAV's reward: its marginal coverage (difference reward), or team (the team's, shared)
 

@@ -106,7 +106,7 @@ class TeamActor(nn.Module):
     episode). ``ExclusiveCategorical`` combines them while it decodes."""
 
     def __init__(self, dim: int = 64, heads: int = 4, conv_channels: int = 16, cell_stride: int = 2,
-                 attention: bool = True) -> None:
+                 attention: bool = True, gain_init: float = 30.0) -> None:
         super().__init__()
         self.encoder = TeamEncoder(dim, heads, conv_channels, cell_stride, attention)
         self.query, self.key = nn.Linear(dim, dim), nn.Linear(dim, dim)
@@ -114,9 +114,9 @@ class TeamActor(nn.Module):
         self.stay = nn.Linear(dim, 1)
         self.keep_stay = nn.Parameter(torch.zeros(1))  # the stay logit's bonus while staying
         self.repulsion = nn.Linear(dim, 1)
-        self.gain = nn.Linear(dim, 1)  # the weight of the coverage gain (ExclusiveCategorical), ~30 at the start
+        self.gain = nn.Linear(dim, 1)  # the weight of the coverage gain (ExclusiveCategorical), gain_init at the start
         nn.init.zeros_(self.gain.weight)
-        nn.init.constant_(self.gain.bias, 30.0)
+        nn.init.constant_(self.gain.bias, float(gain_init))  # softplus(x) = x for x >> 1
         self.scale = dim**-0.5
         self._kernel_key, self._kernel = None, None
 

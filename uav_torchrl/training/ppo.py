@@ -45,7 +45,8 @@ ACTOR_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "trav
 CRITIC_KEYS = ["team_map", "team_cells", ("agents", "team_obs")]
 LOG_PROB_KEY = ("agents", "goal_log_prob")
 TEAM_DEFAULTS = {"decision_every": 10, "cell_stride": 2, "dim": 64, "heads": 4, "conv_channels": 16,
-                 "attention": True, "repulsion": True, "gain": True, "kept_goals": False}
+                 "attention": True, "repulsion": True, "gain": True, "kept_goals": False,
+                 "gain_init": 30.0}
 CREDITS = ("marginal", "team")
 
 
@@ -57,7 +58,7 @@ def team_settings(model_cfg: dict) -> dict:
 def make_team_actor(settings: dict, log_prob: bool = True) -> ProbabilisticActor:
     """The goal policy: TeamActor logits -> ExclusiveCategorical -> ("agents", "goal") and its log-prob."""
     net = TeamActor(settings["dim"], settings["heads"], settings["conv_channels"], settings["cell_stride"],
-                    settings["attention"])
+                    settings["attention"], settings["gain_init"])
     module = TensorDictModule(net, in_keys=ACTOR_KEYS, out_keys=[("agents", "goal_logits"), ("agents", "repulsion"),
                                                                 ("agents", "gain_weight"), ("agents", "arrival")])
     dist_keys = {"logits": ("agents", "goal_logits"), "rank": ("agents", "rank"), "repulsion": ("agents", "repulsion")}
