@@ -5,7 +5,8 @@
 
 Writes uav_torchrl/baselines/flight_bounds.json ({cache key: result}); solve_flight_bound reads it
 first, so the default evaluation of a preset never solves its bound again. Rerun it when the LP
-(BOUND_VERSION) or a preset changes. The paper preset takes minutes of one CPU core.
+(BOUND_VERSION) or a preset changes. The paper preset takes minutes of one CPU core, small (masses on
+2 x 2 zone squares, default_block) about 80 s, ec3 a second.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def main(argv: list[str]) -> None:
         key = bound_cache_key(config, 5)
         result = solve_flight_bound(config, coarse_slots=5, time_limit_s=6 * 3600.0)  # also cached in outputs/cache/flight_bound
         shipped = json.loads(SHIPPED_PATH.read_text()) if SHIPPED_PATH.is_file() else {}
+        shipped = {k: v for k, v in shipped.items() if v["preset"] != name}  # one entry per preset
         shipped[key] = {**{k: v for k, v in result.items() if k != "cached"}, "preset": name}
         dump_json(dict(sorted(shipped.items(), key=lambda kv: kv[1]["preset"])), SHIPPED_PATH)
         print(f"{name}: bound {result['bound']:.4f} ({result['cpu_time_s']:.0f} s CPU) -> {SHIPPED_PATH} [{key}]")

@@ -12,12 +12,16 @@ import time
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from uav_torchrl.baselines import flight_upper_bound, make_baseline, zone_graph
 from uav_torchrl.baselines.common import navigate
 from uav_torchrl.baselines.flight_bound import (
+    block_nodes,
+    build_flight_lp,
+    default_block,
     max_zones_in_disk,
     solve_flight_bound,
     zone_distance_lower_bound_m,
@@ -112,6 +116,37 @@ def test_bound_is_above_the_true_optimum(optima, case, coarse_slots):
     assert bound <= 1.0
 
 
+@pytest.mark.parametrize("case", CASES)
+def test_block_bound_is_a_looser_bound(optima, case):
+    """Masses on block x block squares of zones (block 2, 3 on the 6 x 6 halls): still above the true
+    optimum, and at least the zone LP's optimum (a relaxation of it)."""
+    cfg, _, opt = optima[case]
+    exact = flight_upper_bound(cfg, coarse_slots=3, block=1, cache_dir=None)
+    for block in (2, 3):
+        assert opt <= exact + 1e-9 <= flight_upper_bound(cfg, coarse_slots=3, block=block, cache_dir=None) + 2e-9
+
+
+def test_block_nodes_by_hand():
+    """A 4 x 4 grid of zones 0..15 (row-major) in 2 x 2 squares: squares {0,1,4,5}, {2,3,6,7}, ..."""
+    zones = torch.arange(16).numpy()
+    assert block_nodes(zones, 4, 2, np.min, 1).tolist() == [0, 2, 8, 10]
+    assert block_nodes(zones, 4, 2, np.max, 1).tolist() == [5, 7, 13, 15]
+    pair = zones[:, None] * 100 + zones[None, :]  # [16, 16]: the least over square A x square B
+    assert block_nodes(pair, 4, 2, np.min, 2)[1, 2].item() == 2 * 100 + 8
+    assert block_nodes(pair, 4, 2, np.min, 2).shape == (4, 4)
+
+
+def test_default_block_by_hand():
+    """2 where a coarse step flies more than two zones (2 x 15.625 = 31.25 m): env=small, 5 slots of
+    10 m = 50 m; env=paper, 5 slots of 2.78 m = 13.9 m, 11 slots 30.6 m, 12 slots 33.3 m; an odd grid keeps 1."""
+    assert default_block(_preset("small"), 5) == 2
+    assert default_block(_preset("paper"), 5) == 1 and default_block(_preset("paper"), 11) == 1
+    assert default_block(_preset("paper"), 12) == 2
+    assert default_block(_preset("small").replace(grid_size=31), 5) == 1
+    with pytest.raises(ValueError, match="block=3: must be an integer >= 1 dividing grid_size=32"):
+        build_flight_lp(_preset("small"), 5, block=3)
+
+
 def test_bound_knows_the_flight():
     # paper preset, 30 slots: a UAV flies at most 30 * 2.78 = 83.3 m. The LP's reach is generous by
     # two zone squares (the start zone, holding the corner, and the zone reached: a diagonal of 22.1 m
@@ -201,7 +236,7 @@ def _preset(name: str) -> UAVEnvConfig:
     return UAVEnvConfig.paper(**fields)
 
 
-@pytest.mark.parametrize("preset", ["paper", "ec3"])
+@pytest.mark.parametrize("preset", ["paper", "ec3", "small"])
 def test_every_preset_bound_is_shipped(preset, tmp_path):
     """The bound of each built-in preset (default coverage range) is shipped, keyed by its config
     hash: solve_flight_bound finds it without solving (no cache folder, under a second); a

@@ -320,18 +320,38 @@ def _slot_assignment(episode_steps: int, coarse_slots: int) -> tuple[list[int], 
     return times, count, reach
 
 
-def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5) -> FlightLP:
-    """The time-expanded LP of ``flight_upper_bound`` (see its docstring and docs/evaluation.md)."""
+def block_nodes(values: np.ndarray, grid_size: int, block: int, reduce, axes: int) -> np.ndarray:
+    """``values`` over zones on its first ``axes`` axes (M each) reduced (np.min / np.max / np.any)
+    over the block x block squares of zones: [(G / block)^2] per axis, row-major like the zones."""
+    gb = grid_size // block
+    split = values.reshape(*[d for _ in range(axes) for d in (gb, block, gb, block)], *values.shape[axes:])
+    out = reduce(split, axis=tuple(4 * i + k for i in range(axes) for k in (1, 3)))
+    return out.reshape(*[gb * gb] * axes, *values.shape[axes:])
+
+
+def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5, block: int = 1) -> FlightLP:
+    """The time-expanded LP of ``flight_upper_bound`` (see its docstring and docs/evaluation.md).
+
+    ``block`` > 1: the UAV masses live on squares of block x block zones (the coverage variables
+    stay per zone): a square's distance lower bound is the least of its zones', its cover set the
+    union of theirs and its one-disk cap the largest: every real trajectory is still feasible
+    (a looser relaxation, a far smaller LP)."""
     import scipy.sparse as sp
 
     c = config
     if not isinstance(coarse_slots, int) or isinstance(coarse_slots, bool) or coarse_slots < 1:
         raise ValueError(f"coarse_slots={coarse_slots!r}: must be an integer >= 1")
+    if not isinstance(block, int) or isinstance(block, bool) or block < 1 or c.grid_size % block:
+        raise ValueError(f"block={block!r}: must be an integer >= 1 dividing grid_size={c.grid_size}")
     m = c.num_zones
+    mb = m // (block * block)  # node zones: squares of block x block zones
     step_m = c.step_length_m
     lb = zone_distance_lower_bound_m(c).numpy()
+    node_lb = block_nodes(lb, c.grid_size, block, np.min, 2)
     times, count, reach = _slot_assignment(c.episode_steps, coarse_slots)
-    groups = start_groups(c)
+    zones = np.arange(m)
+    node_of = (zones // c.grid_size // block) * (c.grid_size // block) + (zones % c.grid_size) // block
+    groups = [(sorted({int(node_of[z]) for z in start}), k) for start, k in start_groups(c)]
     n_times = len(times)
     cmax = max_zones_in_disk(c.coverage_range_m / c.zone_m)
     tol = 1e-9
@@ -341,14 +361,14 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5) -> FlightLP:
     next_var = 0
     node_zone_of_var: list[tuple[int, int, int]] = []
     for gi, (start, _) in enumerate(groups):
-        earliest = lb[start].min(0) if len(start) < m else np.zeros(m)
+        earliest = node_lb[start].min(0) if len(start) < mb else np.zeros(mb)
         per_time = []
         for j, tau in enumerate(times):
             alive = earliest <= tau * step_m + tol
             if j == 0:
-                alive = np.zeros(m, dtype=bool)
+                alive = np.zeros(mb, dtype=bool)
                 alive[start] = True
-            ids = np.full(m, -1, dtype=np.int64)
+            ids = np.full(mb, -1, dtype=np.int64)
             zs = np.nonzero(alive)[0]
             ids[zs] = np.arange(next_var, next_var + len(zs))
             next_var += len(zs)
@@ -366,7 +386,7 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5) -> FlightLP:
             dt = times[j + 1] - times[j]
             src, dst = node_index[gi][j], node_index[gi][j + 1]
             zs, zd = np.nonzero(src >= 0)[0], np.nonzero(dst >= 0)[0]
-            ok = lb[np.ix_(zs, zd)] <= dt * step_m + tol
+            ok = node_lb[np.ix_(zs, zd)] <= dt * step_m + tol
             a, b = np.nonzero(ok)
             arc_from.append(src[zs[a]])
             arc_to.append(dst[zd[b]])
@@ -419,6 +439,7 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5) -> FlightLP:
             cover_cache[key] = generous_cover(c, e, zone_lb)
         cov = cover_cache[key].numpy()  # [z, m]
         cap = np.minimum(cov.sum(1), cmax).astype(np.float64)  # zones one UAV covers per slot at most
+        cov, cap = block_nodes(cov, c.grid_size, block, np.any, 1), block_nodes(cap, c.grid_size, block, np.max, 1)
         nodes_z, nodes_v = [], []
         for gi in range(len(groups)):
             ids = node_index[gi][j]
@@ -471,11 +492,23 @@ BOUND_FIELDS = ("num_uavs", "num_bs", "area_m", "grid_size", "floorplan", "decis
 """The config fields the bound depends on (it ignores the radio: the SINR condition is dropped)."""
 
 
-def bound_cache_key(config: UAVEnvConfig, coarse_slots: int) -> str:
+def default_block(config: UAVEnvConfig, coarse_slots: int) -> int:
+    """build_flight_lp's block by default: 2 where a coarse step flies more than two zones and
+    grid_size is even, else 1. A node's arcs grow with the square of that flight: the small preset
+    flies 3.2 zones (50 m) per step, 46 arcs per node, an LP of 3.7 M nonzeros that HiGHS does not
+    finish (docs/evaluation.md); the paper preset 0.9 zones (1.2 M nonzeros, minutes)."""
+    far = coarse_slots * config.step_length_m > 2 * config.zone_m
+    return 2 if far and config.grid_size % 2 == 0 else 1
+
+
+def bound_cache_key(config: UAVEnvConfig, coarse_slots: int, block: int | None = None) -> str:
+    """The hash of the fields in BOUND_FIELDS and the LP's options (block None: default_block)."""
     fields = {f: getattr(config, f) for f in BOUND_FIELDS}
     if config.floorplan.endswith((".yaml", ".yml")):  # a floor-plan file: its content matters, not its name
         fields["floorplan"] = Path(config.floorplan).read_text()
-    blob = json.dumps({"fields": fields, "coarse_slots": coarse_slots, "version": BOUND_VERSION}, sort_keys=True)
+    block = default_block(config, coarse_slots) if block is None else block
+    options = {"coarse_slots": coarse_slots, **({"block": block} if block != 1 else {})}
+    blob = json.dumps({"fields": fields, **options, "version": BOUND_VERSION}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -507,17 +540,20 @@ def solve_flight_bound(
     config: UAVEnvConfig,
     *,
     coarse_slots: int = 5,
+    block: int | None = None,
     time_limit_s: float = 1800.0,
     cache_dir: str | os.PathLike | None = DEFAULT_CACHE_DIR,
     verbose: bool = True,
 ) -> dict[str, Any]:
     """The flight-aware bound with its details: {"bound", "solve_time_s", "build_time_s", "cpu_time_s"
-    (build + solve, this process), "sizes", "status", "cached", "coarse_slots"}. Cached in memory and (unless cache_dir is None) as JSON in
+    (build + solve, this process), "sizes", "status", "cached", "coarse_slots", "block"}. block None:
+    default_block. Cached in memory and (unless cache_dir is None) as JSON in
     cache_dir, keyed by the hash of the fields in BOUND_FIELDS and the options. A config that is neither
     shipped nor cached is solved; with ``verbose`` a line says so first and HiGHS logs its progress."""
     from scipy.optimize import linprog
 
-    key = bound_cache_key(config, coarse_slots)
+    block = default_block(config, coarse_slots) if block is None else block
+    key = bound_cache_key(config, coarse_slots, block)
     if key in _MEMORY:
         return {**_MEMORY[key], "cached": True}
     if key in shipped_bounds():
@@ -528,7 +564,7 @@ def solve_flight_bound(
         _MEMORY[key] = result
         return {**result, "cached": True}
     start, cpu = time.perf_counter(), time.process_time()
-    lp = build_flight_lp(config, coarse_slots)
+    lp = build_flight_lp(config, coarse_slots, block)
     built = time.perf_counter()
     if verbose:
         print(solve_announcement(lp.sizes, time_limit_s), flush=True)
@@ -542,7 +578,7 @@ def solve_flight_bound(
     value = min(1.0, -res.fun * lp.scale * (1 + 1e-6) + 1e-6)
     result = {"bound": value, "build_time_s": built - start, "solve_time_s": solved - built,
               "cpu_time_s": time.process_time() - cpu, "sizes": lp.sizes,
-              "status": res.message, "coarse_slots": coarse_slots, "config": {f: getattr(config, f) for f in BOUND_FIELDS}}
+              "status": res.message, "coarse_slots": coarse_slots, "block": block, "config": {f: getattr(config, f) for f in BOUND_FIELDS}}
     _MEMORY[key] = result
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -560,6 +596,7 @@ def flight_upper_bound(config: UAVEnvConfig, **options: Any) -> float:
     to the nearest tau_j; Y[j, m] (slots of zone m covered among those of tau_j) is at most their
     number n_j, at most n_j times the UAV mass at tau_j that can cover m within the generous sets
     (expanded by the flight between t and tau_j), and sum_m Y[j, m] <= n_j * sum_z cap(z) mass(z).
-    Objective: sum Y / (T M). Options: coarse_slots (5), time_limit_s (1800), cache_dir, verbose.
+    Objective: sum Y / (T M). Options: coarse_slots (5), block (default_block: masses on block x block
+    squares of zones, build_flight_lp), time_limit_s (1800), cache_dir, verbose.
     """
     return float(solve_flight_bound(config, **options)["bound"])
