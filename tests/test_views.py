@@ -233,3 +233,128 @@ def test_views_cost_no_python_loop_over_uavs():
     env = make_env(k=64, num_envs=8, floorplan="maze")
     td = env.rollout(2)
     assert math.isfinite(float(td["agents", "view"].sum())) and td["agents", "view_coarse"].shape[:3] == (8, 2, 64)
+
+
+def reference_views(t, position_m, covered_count, steps, link_map, plan_index):
+    """local_views as of commit 19a1dcb (before the packed box sums and the kept outputs), on grids
+    made fresh for the call: the reference that the views must equal bit for bit."""
+    nb, k = position_m.shape[:2]
+    g, s, sc, p, h = t.grid_size, t.view_size, t.coarse_size, t.pool, t.view_size // 2
+    dtype, n, pool = covered_count.dtype, t.fine_cells, t.fine_walls.shape[0]
+    width = height = n + 2 * h
+    walls = t.fine_walls.reshape(pool, width, height).to(dtype)
+    fine = torch.cat([walls, walls.new_zeros(2 * nb, width, height)])
+    coarse_grid = torch.cat([t.coarse_walls.to(dtype), torch.zeros(4 * nb, *t.coarse_walls.shape[1:], dtype=dtype)])
+
+    def runs(grid, starts, length):
+        table = grid.reshape(-1).as_strided((grid.numel() - length + 1, length), (1, 1))
+        return table.index_select(0, starts.reshape(-1).long()).reshape(*starts.shape, length)
+
+    plan = plan_index.reshape(nb).long()
+    b = torch.arange(nb)[:, None]
+    uncovered = covered_count == 0
+    cell = torch.round(position_m / t.cell_m).long().clamp(0, n - 1)
+    plane = height * width
+    r = (n - 1) // g
+    not_covered = fine[pool + nb :]
+    wide = uncovered.view(torch.uint8).reshape(nb, g, g, 1).expand(nb, g, g, r).reshape(nb, g, 1, g * r)
+    inside = not_covered[:, h : h + r * g + 1, h : h + r * g + 1]
+    inside[:, : r * g, : r * g].view(nb, g, r, g * r).copy_(wide.expand(nb, g, r, g * r))
+    inside[:, r * g, : r * g] = inside[:, r * g - 1, : r * g]
+    inside[:, :, r * g] = inside[:, :, r * g - 1]
+    corner = (cell[..., 1] * width + cell[..., 0])[..., None, None]
+    own = (((pool + b) * height + h) * width + h + corner[..., 0, 0]).reshape(-1)
+    flat = fine.view(-1)
+    flat.index_add_(0, own, torch.ones(nb * k, dtype=dtype))
+    crowded = flat.index_select(0, own).view(nb, k) > 1
+    flat.index_fill_(0, own, 1.0)
+    planes = torch.stack([plan, pool + b[:, 0], pool + nb + b[:, 0]], -1)
+    view = runs(fine, (planes * plane)[:, None, :, None] + corner + torch.arange(s) * width, s)
+    view[:, :, 1, h, h] = crowded.to(dtype)
+
+    zone = (position_m / t.zone_m).floor().long().clamp(0, g - 1)
+    q_len, big_h, mx = g + p - 1, (sc // 2) * p, t.coarse_walls.shape[-1]
+    m0, blocks = t.box_first, t.box_cols.shape[1] // p
+    means = coarse_grid[pool:].view(4, nb, q_len + 2, p, mx)[:, :, 1 : q_len + 1, :, m0 : m0 + blocks]
+    rows_k = t.box_rows.T.index_select(0, zone[..., 1].reshape(-1)).view(nb, k, q_len)
+    cols_k = t.box_cols.index_select(0, zone[..., 0].reshape(-1)).view(nb, k, -1)
+    counts = torch.bmm(rows_k.transpose(1, 2), cols_k)
+    torch.div(counts.view(nb, q_len, p, blocks), float(max(t.num_uavs - 1, 1)), out=means[0])
+    integer = torch.stack([covered_count, uncovered.to(dtype), 2.0 * link_map]).view(3, nb, g, g)
+    box = torch.matmul(torch.matmul(t.box_rows, integer).view(-1, g), t.box_cols)
+    divisor = torch.tensor([p * p, p * p, 2 * p * p], dtype=dtype)[:, None].repeat(1, nb)
+    divisor[0] *= steps.reshape(nb).clamp_min(1.0)
+    torch.div(box.view(3, nb, q_len, p, blocks), divisor[..., None, None, None], out=means[1:])
+    row_stride, plane = p * mx, (q_len + 2) * p * mx
+    q_rows = (zone[..., 1:2] + torch.arange(sc) * p - big_h + p // 2).clamp(-1, q_len) + 1
+    column = (zone[..., 0] % p) * mx + zone[..., 0] // p
+    planes = torch.cat([plan[:, None], pool + b + nb * torch.arange(4)], -1)
+    coarse = runs(coarse_grid, (planes * plane)[:, None, :, None] + (q_rows * row_stride + column[..., None])[:, :, None, :], sc)
+    centre = coarse[:, :, 1, sc // 2, sc // 2]
+    coarse[:, :, 1, sc // 2, sc // 2] = (centre - 1.0 / max(t.num_uavs - 1, 1)).clamp(0.0, 1.0)
+    return view, coarse
+
+
+def random_state(env, gen, nb):
+    """A state local_views may be given: UAVs anywhere in the hall (on its edges, some co-located),
+    F_m <= t with many zeros, t = 0 included, link values 0, 0.5 or 1, any plan of the pool."""
+    c = env.config
+    position = torch.rand(nb, c.num_uavs, 2, generator=gen) * c.area_m
+    position[:, 0] = position[:, 1]  # two UAVs in one cell
+    position[:, 2] = torch.tensor([0.0, c.area_m])  # the hall's corners
+    position[:, 3] = torch.tensor([c.area_m, 0.0])
+    steps = torch.randint(0, 200, (nb, 1), generator=gen).float()
+    steps[0] = 0.0
+    count = (torch.rand(nb, c.num_zones, generator=gen) * (steps + 1)).floor() * (torch.rand(nb, c.num_zones, generator=gen) < 0.5)
+    link = torch.randint(0, 3, (nb, c.num_zones), generator=gen).float() / 2
+    plans = env.view_tables.fine_walls.shape[0]
+    return position, count, steps, link, torch.randint(0, plans, (nb,), generator=gen)
+
+
+@pytest.mark.parametrize("plan, overrides", [
+    ("paper_hall", {}),
+    ("generated", {"plan_pool_size": 3}),
+    ("yaml", {}),
+    ("paper_hall", {"k": 32, "coarse_cell_m": 17 * 15.625}),  # p = 17, K = 32: the box sums are not packed
+    ("maze", {"view_size": 11, "coarse_view_size": 7, "coarse_cell_m": 140.625}),
+])
+def test_views_equal_the_reference_bit_for_bit_on_random_states(plan, overrides, write_floorplan):
+    from uav_torchrl.envs.views import local_views
+
+    if plan == "yaml":
+        plan = write_floorplan({"area_m": 500.0, "walls": [[0, 250, 300, 250], [400, 0, 400, 420], [80, 60, 310, 470]]})
+    env = make_env(**{"k": 5, "floorplan": plan, **overrides})
+    assert (env.view_tables.pack_scales is None) == ("coarse_cell_m" in overrides and overrides["coarse_cell_m"] > 200)
+    gen = torch.Generator().manual_seed(3)
+    for nb in (4, 4, 9, 4):  # kept grids and outputs across calls and batch sizes
+        state = random_state(env, gen, nb)
+        view, coarse = local_views(env.view_tables, *state)
+        want_view, want_coarse = reference_views(env.view_tables, *state)
+        assert torch.equal(view, want_view) and torch.equal(coarse, want_coarse), nb
+
+
+def test_a_kept_view_never_changes_and_a_dropped_one_is_reused():
+    """local_views writes into the storage of an earlier output only once nothing else holds it
+    (a tensor, a view of one, or a numpy array)."""
+    from uav_torchrl.envs.views import local_views
+
+    env = make_env(k=4, floorplan="paper_hall")
+    gen = torch.Generator().manual_seed(0)
+    ptrs = lambda views: {x.untyped_storage().data_ptr() for x in views}  # noqa: E731
+    first = local_views(env.view_tables, *random_state(env, gen, 3))
+    kept = [x.clone() for x in first]
+    row = first[1][0, 0]  # a view into the coarse output keeps its storage alive
+    first = first[0]
+    second = local_views(env.view_tables, *random_state(env, gen, 3))
+    assert torch.equal(first, kept[0]) and torch.equal(row, kept[1][0, 0])
+    assert not ptrs(second) & ptrs([first, row])
+    old = ptrs(second)
+    del second
+    third = local_views(env.view_tables, *random_state(env, gen, 3))
+    assert ptrs(third) == old  # both storages of the second call, free again
+    assert torch.equal(first, kept[0]) and torch.equal(row, kept[1][0, 0])
+    array = third[0].numpy()
+    before = array.copy()
+    del third
+    fourth = local_views(env.view_tables, *random_state(env, gen, 3))
+    assert array.ctypes.data not in ptrs(fourth) and (array == before).all()

@@ -8,6 +8,7 @@ channels are documented in docs/environment.md.
 
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass, field
 
@@ -50,6 +51,7 @@ class ViewTables:
     box_rows: torch.Tensor  # [G + p - 1, G] 0/1: coarse grid row q sums zone rows q - p + 1 ... q (centred on u = q - p // 2)
     box_cols: torch.Tensor  # [G, p W] 0/1: the zone columns summed by the stored coarse columns (X % p, m0 + w), X = u + H
     box_first: int  # m0: the first stored column block X // p that can hold a zone (the others are 0)
+    pack_scales: tuple[float, float] | None  # (s_c, s_u): see _pack_scales
     # local_views' grids, kept between calls (see _grids); keyed by (scenarios, dtype, device, thread)
     grids: dict = field(default_factory=dict, compare=False, repr=False)
 
@@ -57,6 +59,16 @@ class ViewTables:
         names = ("fine_walls", "coarse_walls", "box_rows", "box_cols")
         moved = {k: getattr(self, k).to(device) for k in names}
         return ViewTables(**{**{k: v for k, v in self.__dict__.items() if k != "grids"}, **moved})
+
+
+def _pack_scales(pool: int, num_uavs: int) -> tuple[float, float] | None:
+    """Scales (s_c, s_u) that pack a zone's UAV count c, not-covered flag u and doubled link value
+    2 l into one value s_c c + s_u u + 2 l whose p x p box sums stay exact float32 integers (below
+    2^24) and unpack exactly: powers of 2 above the largest box sum of the lower terms (2 p^2, then
+    p^2 more). None where the K UAVs do not fit: local_views then sums the three one by one."""
+    s_u = 2 ** math.ceil(math.log2(2 * pool * pool + 1))
+    s_c = s_u * 2 ** math.ceil(math.log2(pool * pool + 1))
+    return (float(s_c), float(s_u)) if s_c * (num_uavs + 1) <= 2**24 else None
 
 
 def view_tables(walls_m: torch.Tensor, config) -> ViewTables:
@@ -97,22 +109,44 @@ def view_tables(walls_m: torch.Tensor, config) -> ViewTables:
     return ViewTables(
         float(config.area_m), zone, g, float(cell), s, sc, pool, int(config.num_uavs), n,
         fine_walls.to(torch.uint8).reshape(len(walls), -1), coarse_walls.contiguous(),
-        box_rows, box_cols, m0,
+        box_rows, box_cols, m0, _pack_scales(pool, int(config.num_uavs)),
     )
 
 
-def _runs(grid: torch.Tensor, starts: torch.Tensor, length: int) -> torch.Tensor:
+def _runs(grid: torch.Tensor, starts: torch.Tensor, length: int, out: torch.Tensor) -> torch.Tensor:
     """Runs of ``length`` consecutive elements of a contiguous grid: starts [...] flat element
-    indices -> [..., length] (one index_select over the overlapping windows of the flat grid)."""
+    indices -> out [..., length] (one index_select over the overlapping windows of the flat grid)."""
     table = grid.reshape(-1).as_strided((grid.numel() - length + 1, length), (1, 1))
-    return table.index_select(0, starts.reshape(-1)).reshape(*starts.shape, length)
+    torch.index_select(table, 0, starts.reshape(-1), out=out.view(-1, length))
+    return out
+
+
+KEPT_OUTPUTS = 3  # per view and grids key: storages of earlier views, reused once nothing else holds them
+
+
+def _output(kept: list, shape: tuple[int, ...], dtype: torch.dtype, dev: torch.device) -> torch.Tensor:
+    """An uninitialised tensor of ``shape`` for local_views to fill. On the CPU it lies on the storage of an
+    earlier view that nothing references any more (the allocator returns large blocks to the system, and a
+    fresh block costs a page fault per 4 KB: 35 MB per call at B = 256), else on a new storage, kept in
+    ``kept`` (the last KEPT_OUTPUTS); a view that a caller still holds, or that is shared, is never reused."""
+    if dev.type != "cpu":
+        return torch.empty(shape, dtype=dtype, device=dev)
+    free = [s for s in kept if torch._C._storage_Use_Count(s._cdata) == 1 and not s.is_shared()]
+    if free:
+        storage = free[0]
+    else:
+        storage = torch.empty(shape, dtype=dtype).untyped_storage()
+        kept.append(storage)
+        del kept[:-KEPT_OUTPUTS]
+    return torch.empty(0, dtype=dtype).set_(storage, 0, shape)
 
 
 MAX_CACHED_GRIDS = 4  # per ViewTables: distinct (scenarios, dtype, device, thread) keys kept
 
 
-def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    """The two grids local_views gathers from, made once per (nb, dtype, device, thread) and kept.
+def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[torch.Tensor, torch.Tensor, tuple[list, list]]:
+    """The two grids local_views gathers from, made once per (nb, dtype, device, thread) and kept, and
+    the storages of its earlier fine and coarse views (see _output).
 
     fine [P + 2 nb, N + 2h, N + 2h]: the P plans' padded wall rasters, then nb planes of other UAVs,
     then nb planes of zones not covered. coarse [P + 4 nb, G + p + 1, p, mx]: the P plans' coarse walls,
@@ -130,7 +164,7 @@ def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tup
         fine_walls = t.fine_walls.reshape(pool, side, side).to(dtype)
         fine = torch.cat([fine_walls, fine_walls.new_zeros(2 * nb, *fine_walls.shape[1:])])
         coarse = torch.cat([t.coarse_walls.to(dtype), t.coarse_walls.new_zeros(4 * nb, *t.coarse_walls.shape[1:]).to(dtype)])
-        grids = t.grids[key] = (fine.to(dev), coarse.to(dev))
+        grids = t.grids[key] = (fine.to(dev), coarse.to(dev), ([], []))
     return grids
 
 
@@ -157,7 +191,7 @@ def local_views(
     dev, dtype = position_m.device, covered_count.dtype
     n, pool = t.fine_cells, t.fine_walls.shape[0]
     width = height = n + 2 * h
-    fine, coarse_grid = _grids(t, nb, dtype, dev)
+    fine, coarse_grid, kept = _grids(t, nb, dtype, dev)
     plan = plan_index.reshape(nb).long()
     # flat indices into the two grids: int32 (half the traffic of int64) where they stay below 2^31
     idx = torch.int32 if max(fine.numel(), coarse_grid.numel()) < 2**31 else torch.int64
@@ -182,35 +216,52 @@ def local_views(
     flat.index_fill_(0, own, 1.0)  # the channel is 0 / 1
     planes = torch.stack([plan.to(idx), pool + b[:, 0], pool + nb + b[:, 0]], -1)  # [N, 3]
     starts = (planes * plane)[:, None, :, None] + corner + torch.arange(s, dtype=idx, device=dev) * width  # [N, K, 3, S]
-    view = _runs(fine, starts, s)  # [N, K, 3, S, S]
+    view = _runs(fine, starts, s, _output(kept[0], (nb, k, 3, s, s), dtype, dev))  # [N, K, 3, S, S]
     flat.index_fill_(0, own, 0.0)  # clear the other-UAVs planes for the next call
     view[:, :, 1, h, h] = crowded.to(dtype)  # the UAV itself sits in the centre cell
 
-    # coarse view: means of the zone channels over p x p zones (0/1 matrix products on the
-    # integer-valued channels: exact) on a grid whose column X = u + H (the cell centred on zone
-    # column u) is stored at (X % p, X // p), so that a view row (Sc cells p zones apart) is a run of it
+    # coarse view: means of the zone channels over p x p zones on a grid whose column X = u + H (the
+    # cell centred on zone column u) is stored at (X % p, X // p), so that a view row (Sc cells p zones
+    # apart) is a run of it. The box sums are 0/1 matrix products on integer-valued channels (exact):
+    # F_m, and the UAV counts, zones not covered and 2 x link map (packed into one channel, _pack_scales)
     zone = (position_m / t.zone_m).floor().to(idx).clamp(0, g - 1)  # [N, K, 2]
     q_len, big_h, mx = g + p - 1, (sc // 2) * p, t.coarse_walls.shape[-1]
     m0, blocks = t.box_first, t.box_cols.shape[1] // p
     means = coarse_grid[pool:].view(4, nb, q_len + 2, p, mx)[:, :, 1 : q_len + 1, :, m0 : m0 + blocks]
-    # the UAV counts: each UAV adds the outer product of its zone's row of box_rows and column of box_cols
-    rows_k = t.box_rows.T.index_select(0, zone[..., 1].reshape(-1)).view(nb, k, q_len)
-    cols_k = t.box_cols.index_select(0, zone[..., 0].reshape(-1)).view(nb, k, -1)
-    counts = torch.bmm(rows_k.transpose(1, 2), cols_k)  # [N, q_len, p W]
-    torch.div(counts.view(nb, q_len, p, blocks), float(max(t.num_uavs - 1, 1)), out=means[0])
-    integer = torch.stack([covered_count, uncovered.to(dtype), 2.0 * link_map]).view(3, nb, g, g)
-    box = torch.matmul(torch.matmul(t.box_rows, integer).view(-1, g), t.box_cols)  # [3 N q_len, p W]
-    # means: F_m / (p^2 t), zones / p^2, 2 link / (2 p^2)
+    # integer [C, N, M]: F_m, then s_c count + s_u not_covered + 2 link (packed) or the three one by one
+    packed = t.pack_scales is not None
+    s_c, s_u = t.pack_scales or (1.0, 1.0)
+    integer = torch.empty(2 if packed else 4, nb, g * g, dtype=dtype, device=dev)
+    integer[0] = covered_count
+    uavs = (b.expand(nb, k).reshape(-1).long(), (zone[..., 1] * g + zone[..., 0]).reshape(-1).long())  # (scenario, zone)
+    if packed:
+        torch.add(2.0 * link_map, uncovered.to(dtype), alpha=s_u, out=integer[1])
+    else:
+        integer[1].zero_()
+        integer[2] = uncovered
+        torch.mul(link_map, 2.0, out=integer[3])
+    integer[1].index_put_(uavs, torch.tensor(s_c, dtype=dtype, device=dev), accumulate=True)
+    box = torch.matmul(torch.matmul(t.box_rows, integer.view(-1, nb, g, g)).view(-1, g), t.box_cols)  # [C N q_len, p W]
+    box = box.view(-1, nb, q_len, p, blocks)
+    if packed:  # exact: the scales are powers of 2 above the lower terms' sums
+        count = torch.floor(box[1] / s_c)
+        not_covered = torch.floor(box[1].sub_(count, alpha=s_c) / s_u)
+        link = box[1].sub_(not_covered, alpha=s_u)
+    else:
+        count, not_covered, link = box[1:]
+    # means: count / (K - 1), F_m / (p^2 t), zones / p^2, 2 link / (2 p^2)
+    torch.div(count, float(max(t.num_uavs - 1, 1)), out=means[0])
     divisor = torch.tensor([p * p, p * p, 2 * p * p], dtype=dtype, device=dev)[:, None].repeat(1, nb)
     divisor[0] *= steps.reshape(nb).clamp_min(1.0)
-    torch.div(box.view(3, nb, q_len, p, blocks), divisor[..., None, None, None], out=means[1:])
+    for channel, value in enumerate((box[0], not_covered, link)):
+        torch.div(value, divisor[channel, :, None, None, None], out=means[1 + channel])
     row_stride, plane = p * mx, (q_len + 2) * p * mx
     q_rows = zone[..., 1:2] + torch.arange(sc, dtype=idx, device=dev) * p - big_h + p // 2  # [N, K, Sc]
     q_rows = q_rows.clamp(-1, q_len) + 1  # outside the grid: one of the two outside rows
     column = (zone[..., 0] % p) * mx + zone[..., 0] // p  # [N, K]: where the UAV's first view column is stored
     planes = torch.cat([plan.to(idx)[:, None], pool + b + nb * torch.arange(4, dtype=idx, device=dev)], -1)  # [N, 5]
     starts = (planes * plane)[:, None, :, None] + (q_rows * row_stride + column[..., None])[:, :, None, :]  # [N, K, 5, Sc]
-    coarse = _runs(coarse_grid, starts, sc)  # [N, K, 5, Sc, Sc]
+    coarse = _runs(coarse_grid, starts, sc, _output(kept[1], (nb, k, 5, sc, sc), dtype, dev))  # [N, K, 5, Sc, Sc]
     centre = coarse[:, :, 1, sc // 2, sc // 2]
     coarse[:, :, 1, sc // 2, sc // 2] = (centre - 1.0 / max(t.num_uavs - 1, 1)).clamp(0.0, 1.0)  # the UAV itself
     return view, coarse
