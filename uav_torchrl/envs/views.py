@@ -203,7 +203,7 @@ def local_views(
     plane = height * width
     r = (n - 1) // g  # fine cells per zone; fine cell f lies in zone min(f // r, G - 1)
     not_covered = fine[pool + nb :]
-    wide = uncovered.view(torch.uint8).reshape(nb, g, g, 1).expand(nb, g, g, r).reshape(nb, g, 1, g * r)  # columns r times
+    wide = torch.stack([uncovered.view(torch.uint8)] * r, -1).view(nb, g, 1, g * r)  # columns r times
     inside = not_covered[:, h : h + r * g + 1, h : h + r * g + 1]  # the N x N cells of the hall
     inside[:, : r * g, : r * g].view(nb, g, r, g * r).copy_(wide.expand(nb, g, r, g * r))  # and rows r times
     inside[:, r * g, : r * g] = inside[:, r * g - 1, : r * g]  # the last cell row and column
@@ -233,14 +233,14 @@ def local_views(
     s_c, s_u = t.pack_scales or (1.0, 1.0)
     integer = torch.empty(2 if packed else 4, nb, g * g, dtype=dtype, device=dev)
     integer[0] = covered_count
-    uavs = (b.expand(nb, k).reshape(-1).long(), (zone[..., 1] * g + zone[..., 0]).reshape(-1).long())  # (scenario, zone)
     if packed:
         torch.add(2.0 * link_map, uncovered.to(dtype), alpha=s_u, out=integer[1])
     else:
         integer[1].zero_()
         integer[2] = uncovered
         torch.mul(link_map, 2.0, out=integer[3])
-    integer[1].index_put_(uavs, torch.tensor(s_c, dtype=dtype, device=dev), accumulate=True)
+    uavs = ((b + nb) * g * g + zone[..., 1] * g + zone[..., 0]).reshape(-1).long()  # each UAV's zone in integer[1]
+    integer.view(-1).index_add_(0, uavs, torch.full((nb * k,), s_c, dtype=dtype, device=dev))
     box = torch.matmul(torch.matmul(t.box_rows, integer.view(-1, nb, g, g)).view(-1, g), t.box_cols)  # [C N q_len, p W]
     box = box.view(-1, nb, q_len, p, blocks)
     if packed:  # exact: the scales are powers of 2 above the lower terms' sums
