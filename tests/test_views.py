@@ -358,3 +358,18 @@ def test_a_kept_view_never_changes_and_a_dropped_one_is_reused():
     del third
     fourth = local_views(env.view_tables, *random_state(env, gen, 3))
     assert array.ctypes.data not in ptrs(fourth) and (array == before).all()
+
+
+def test_views_first_made_in_inference_mode_are_made_outside_it_too():
+    """The kept grids and outputs of a call under torch.inference_mode serve later calls outside it."""
+    from uav_torchrl.envs.views import local_views, view_tables
+
+    env = make_env(k=4, floorplan="paper_hall")
+    tables = view_tables(env.walls_m, env.config)
+    gen = torch.Generator().manual_seed(2)
+    with torch.inference_mode():
+        local_views(tables, *random_state(env, gen, 3))
+    state = random_state(env, gen, 3)
+    view, coarse = local_views(tables, *state)
+    want_view, want_coarse = reference_views(tables, *state)
+    assert not view.is_inference() and torch.equal(view, want_view) and torch.equal(coarse, want_coarse)

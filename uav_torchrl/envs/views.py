@@ -161,10 +161,11 @@ def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tup
             t.grids.pop(next(iter(t.grids)))
         pool = t.fine_walls.shape[0]
         side = t.fine_cells + 2 * (t.view_size // 2)
-        fine_walls = t.fine_walls.reshape(pool, side, side).to(dtype)
-        fine = torch.cat([fine_walls, fine_walls.new_zeros(2 * nb, *fine_walls.shape[1:])])
-        coarse = torch.cat([t.coarse_walls.to(dtype), t.coarse_walls.new_zeros(4 * nb, *t.coarse_walls.shape[1:]).to(dtype)])
-        grids = t.grids[key] = (fine.to(dev), coarse.to(dev), ([], []))
+        with torch.inference_mode(False):  # written in place by every later call, in inference mode or not
+            fine_walls = t.fine_walls.reshape(pool, side, side).to(dtype)
+            fine = torch.cat([fine_walls, fine_walls.new_zeros(2 * nb, *fine_walls.shape[1:])])
+            coarse = torch.cat([t.coarse_walls.to(dtype), t.coarse_walls.new_zeros(4 * nb, *t.coarse_walls.shape[1:]).to(dtype)])
+            grids = t.grids[key] = (fine.to(dev), coarse.to(dev), ([], []))
     return grids
 
 
