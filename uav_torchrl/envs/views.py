@@ -184,7 +184,8 @@ def local_views(
     channels FINE_CHANNELS and COARSE_CHANNELS; row 0 is the lowest y. Each channel is laid out once
     per scenario on a padded grid (the walls once per plan, see _grids); every row of every UAV's
     window is then a run of consecutive elements of it, and all of them are gathered with one
-    index_select.
+    index_select, on the CPU into the storage of an earlier call's views once nothing holds them
+    (see _output).
     """
     t = tables
     nb, k = position_m.shape[:2]
