@@ -131,6 +131,7 @@ def _output(kept: list, shape: tuple[int, ...], dtype: torch.dtype, dev: torch.d
     ``kept`` (the last KEPT_OUTPUTS); a view that a caller still holds, or that is shared, is never reused."""
     if dev.type != "cpu":
         return torch.empty(shape, dtype=dtype, device=dev)
+    # the storage's reference count, 1 when only ``kept`` holds it (what torch._inductor's CUDA-graph trees read too)
     free = [s for s in kept if torch._C._storage_Use_Count(s._cdata) == 1 and not s.is_shared()]
     if free:
         storage = free[0]
