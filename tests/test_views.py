@@ -373,3 +373,14 @@ def test_views_first_made_in_inference_mode_are_made_outside_it_too():
     view, coarse = local_views(tables, *state)
     want_view, want_coarse = reference_views(tables, *state)
     assert not view.is_inference() and torch.equal(view, want_view) and torch.equal(coarse, want_coarse)
+
+
+def test_link_map_update_hand_case():
+    """A visited zone takes the best link of the UAVs in it now (1 linked, 0.5 not), whatever it held."""
+    from uav_torchrl.envs.views import update_link_map
+
+    link_map = torch.tensor([[1.0, 0.5, 0.0, 1.0]])  # a 2 x 2 grid of 10 m zones
+    position = torch.tensor([[[5.0, 5.0], [15.0, 5.0], [16.0, 6.0], [5.0, 15.0]]])  # zones 0, 1, 1, 2
+    ok = torch.tensor([[False, True, False, False]])
+    assert update_link_map(link_map, position, ok, 10.0, 2).tolist() == [[0.5, 1.0, 0.5, 1.0]]
+    assert link_map.tolist() == [[1.0, 0.5, 0.0, 1.0]]  # the input is not changed

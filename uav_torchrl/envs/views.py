@@ -274,8 +274,7 @@ def update_link_map(link_map: torch.Tensor, position_m: torch.Tensor, link_ok: t
     """link_map [B, M] after a slot: the zones holding a UAV get 1 if a UAV there has a link, else 0.5."""
     zone = (position_m / zone_m).floor().long().clamp(0, grid_size - 1)
     index = zone[..., 1] * grid_size + zone[..., 0]  # [B, K]
-    seen = torch.zeros_like(link_map).scatter_reduce_(1, index, 0.5 + 0.5 * link_ok.to(link_map.dtype), "amax")
-    return torch.where(seen > 0, seen, link_map)
+    return link_map.scatter(1, index, 0.0).scatter_reduce_(1, index, 0.5 + 0.5 * link_ok.to(link_map.dtype), "amax")
 
 
 def scale_sinr(sinr_db: torch.Tensor) -> torch.Tensor:
