@@ -3,7 +3,7 @@
 For each team size K on the paper hall (one scenario, one torch thread): the time of one decision (the
 team observation, the actor's forward and the one-after-another decoding of K goals) and of one slot
 between decisions (the goals turned into moves), medians over ``repeats``. Without a checkpoint the
-network has its default shape with fresh weights (the latency does not depend on the weights).
+network has the shipped settings (configs/model/team.yaml) with fresh weights (the latency does not depend on the weights).
 Writes outputs/bench_team/bench_team.json.
 """
 
@@ -23,6 +23,8 @@ from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
 from uav_torchrl.envs.goals import GoalPolicy
 from uav_torchrl.jsonio import dump_json
 
+TEAM_CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "configs", "model", "team.yaml")
+
 
 def _median_ms(fn, repeats: int) -> float:
     times = []
@@ -34,16 +36,20 @@ def _median_ms(fn, repeats: int) -> float:
 
 
 def bench(num_uavs: int, checkpoint: str | None, repeats: int) -> dict:
+    from omegaconf import OmegaConf
+
     from uav_torchrl.training import load_policy
-    from uav_torchrl.training.ppo import TEAM_DEFAULTS, make_team_actor
+    from uav_torchrl.training.ppo import make_team_actor, team_settings
 
     config = UAVEnvConfig.paper(num_uavs=num_uavs)
     env = UAVNavigationEnv(config, seed=0)
     if checkpoint:
         policy = load_policy(checkpoint, env)
-    else:
-        actor = make_team_actor(dict(TEAM_DEFAULTS), log_prob=False).eval().requires_grad_(False)
-        policy = GoalPolicy(actor, env, TEAM_DEFAULTS["decision_every"], TEAM_DEFAULTS["cell_stride"])
+    else:  # the shipped settings (configs/model/team.yaml)
+        model = OmegaConf.to_container(OmegaConf.load(TEAM_CONFIG)["model"])
+        settings = team_settings(model)
+        actor = make_team_actor(settings, log_prob=False).eval().requires_grad_(False)
+        policy = GoalPolicy(actor, env, settings["decision_every"], settings["cell_stride"])
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.step(policy(env.reset()))["next"]  # one slot flown: the policy's episode has started
         tracker = policy.tracker

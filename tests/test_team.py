@@ -114,6 +114,26 @@ def test_coverage_gain_log_prob_equals_decoding_one_uav_after_another(kept):
     assert torch.allclose(dist.log_prob(goal), want, atol=1e-5)
 
 
+def test_greedy_decoding_takes_each_uavs_most_likely_goal_given_those_before():
+    """mode (decoded one UAV at a time, the repulsion summed incrementally) picks for every UAV the
+    argmax of its conditional distribution as log_prob computes it (all UAVs at once)."""
+    torch.manual_seed(3)
+    b, k, c, o, m = 3, 5, 6, 3, 9
+    logits, rank, arrival = torch.randn(b, k, c + 1), torch.rand(b, k), torch.rand(b, k, c)
+    window = torch.randint(-1, m, (b, c, o))
+    window[..., 0] = torch.randint(0, m, (b, c))
+    overlap = torch.rand(c, c)
+    dist = ExclusiveCategorical(logits, rank, torch.rand(b, k, 1) * 3, torch.rand(b, k, 1) * 5, arrival, window,
+                                kernel=lambda: overlap, current_goal=torch.randint(0, c + 1, (b, k)))
+    goal = dist.mode
+    best = dist.log_prob(goal)
+    for u in range(k):  # UAV u's conditional does not depend on its own goal: try every other one
+        for v in range(c + 1):
+            other = goal.clone()
+            other[:, u] = v
+            assert (dist.log_prob(other)[:, u] <= best[:, u] + 1e-6).all()
+
+
 def test_a_uav_leaves_a_cell_to_the_later_uav_that_flies_there_first():
     """Kept goals: UAV 0 (decoded first) would take cell 0, the better one; UAV 1, decoded later, is
     already on its way there and arrives sooner, so with kept goals UAV 0 takes cell 1 instead."""

@@ -214,11 +214,15 @@ class ExclusiveCategorical(D.Distribution):
             return gain
         return gain * (self.link if per_uav else self.link[..., 0, :])
 
-    def _adjusted(self, taken: torch.Tensor, logits: torch.Tensor, repulsion, gain=None, gain_weight=None) -> torch.Tensor:
-        """logits [.., C + 1] after the cells in ``taken`` [.., C + 1] (float 0 / 1) were chosen."""
+    def _adjusted(self, taken: torch.Tensor, logits: torch.Tensor, repulsion, gain=None, gain_weight=None,
+                  overlap=None) -> torch.Tensor:
+        """logits [.., C + 1] after the cells in ``taken`` [.., C + 1] (float 0 / 1) were chosen;
+        ``overlap`` [.., C]: their summed disk overlap with each cell, if already known."""
         cells = logits[..., :-1]
         if self.overlap is not None:
-            cells = cells - repulsion * (taken[..., :-1] @ self.overlap)  # [.., C]
+            if overlap is None:
+                overlap = taken[..., :-1] @ self.overlap
+            cells = cells - repulsion * overlap  # [.., C]
         if gain is not None:
             cells = cells + gain_weight * gain
         return torch.cat([cells, logits[..., -1:]], -1).masked_fill(taken > 0, float("-inf"))
@@ -285,6 +289,7 @@ class ExclusiveCategorical(D.Distribution):
         taken = torch.zeros(*logits.shape[:-2], n, dtype=logits.dtype, device=logits.device)
         picks = []
         first, kept = None, None
+        pressure = None if self.overlap is None else torch.zeros_like(logits[..., 0, :-1])  # [.., C]
         if self.window is not None:
             first = torch.ones(*logits.shape[:-2], self.num_zones, dtype=logits.dtype, device=logits.device)
             first[..., -1] = 0.0
@@ -293,11 +298,13 @@ class ExclusiveCategorical(D.Distribution):
             seen = first if kept is None else torch.minimum(first, kept[..., i, :])
             gain = None if first is None else self._gain(seen, arrival[..., i, :])
             row = self._adjusted(taken, rows[..., i, :], None if repulsion is None else repulsion[..., i, :], gain,
-                                 None if weight is None else weight[..., i, :])
+                                 None if weight is None else weight[..., i, :], pressure)
             pick = row.argmax(-1) if greedy else D.Categorical(logits=row).sample()
             picks.append(pick)
             taken.scatter_(-1, pick[..., None], 1.0)
             taken[..., -1] = 0.0
+            if pressure is not None:  # taken @ overlap, one row at a time
+                pressure = pressure + self.overlap[pick.clamp_max(n - 2)] * (pick < n - 1)[..., None]
             if first is not None:  # the zones of the picked cell are covered from the UAV's arrival on
                 cell = pick.clamp_max(n - 2)
                 when = torch.where(pick >= n - 1, torch.ones_like(row[..., 0]),
