@@ -2,8 +2,9 @@
 # The team navigator (models/team.py, envs/goals.py, training/ppo.py): each UAV is given a goal, a
 # target cell of the hall or "stay", flown along the zone graph's shortest path; the UAVs see each other
 # (self-attention) and the hall (cross-attention to its cells) and point at their cells, decoded one
-# after another (a cell taken is masked for the next UAVs). Trained with MAPPO (loss=mappo), after
-# imitating a greedy planner's targets (warm_start). One checkpoint serves any K and any floor plan.
+# after another (a cell taken is masked for the next UAVs, each sees the coverage its cells would add
+# to the others' goals). Trained with MAPPO (loss=mappo); an optional warm start imitates a planner
+# first (off: it measured lower). One checkpoint serves any K and any floor plan (docs/team.md).
 defaults:
   - override /loss: mappo
 
