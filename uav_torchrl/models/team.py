@@ -174,7 +174,10 @@ class ExclusiveCategorical(D.Distribution):
       cell's logit rises by gain_weight x its coverage gain, the mean over its zones of how much
       earlier the zone gets covered than by the taken cells (the end of the episode if none), times
       the cell's link probability (``cells`` [.., C, 3]: team_cells, whose last feature it is):
-      the breeder GA's placement fitness, one UAV at a time, as the MILP planner weighs it.
+      the breeder GA's placement fitness, one UAV at a time, as the MILP planner weighs it;
+    - ``current_goal`` [.., K] long (kept goals, with the gain): the zones that the UAVs decoded
+      after a UAV will cover flying their current goals count as covered for it too, so each
+      decision is one pass of coordinate ascent on the team's placement.
     ``log_prob(goal [.., K])`` -> [.., K]: each UAV's log-probability given the UAVs before it; their
     sum is the joint one. ``sample()`` draws, ``mode`` (= ``deterministic_sample``) takes each UAV's
     best cell in turn.

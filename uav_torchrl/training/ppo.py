@@ -44,6 +44,8 @@ ACTOR_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "trav
               ("agents", "current_goal")]
 CRITIC_KEYS = ["team_map", "team_cells", ("agents", "team_obs")]
 LOG_PROB_KEY = ("agents", "goal_log_prob")
+# a field missing from a checkpoint's model_cfg (saved before it existed) takes its value here, which is
+# what that checkpoint ran with; configs/model/team.yaml has the shipped settings
 TEAM_DEFAULTS = {"decision_every": 10, "cell_stride": 2, "dim": 64, "heads": 4, "conv_channels": 16,
                  "attention": True, "repulsion": True, "gain": True, "kept_goals": False,
                  "gain_init": 30.0}
