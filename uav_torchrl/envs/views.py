@@ -129,10 +129,11 @@ def _output(kept: list, shape: tuple[int, ...], dtype: torch.dtype, dev: torch.d
     earlier view that nothing references any more (the allocator returns large blocks to the system, and a
     fresh block costs a page fault per 4 KB: 35 MB per call at B = 256), else on a new storage, kept in
     ``kept`` (the last KEPT_OUTPUTS); a view that a caller still holds, or that is shared, is never reused."""
-    if dev.type != "cpu":
+    use_count = getattr(torch._C, "_storage_Use_Count", None)  # a private API: without it, fresh outputs
+    if dev.type != "cpu" or use_count is None:
         return torch.empty(shape, dtype=dtype, device=dev)
     # the storage's reference count, 1 when only ``kept`` holds it (what torch._inductor's CUDA-graph trees read too)
-    free = [s for s in kept if torch._C._storage_Use_Count(s._cdata) == 1 and not s.is_shared()]
+    free = [s for s in kept if use_count(s._cdata) == 1 and not s.is_shared()]
     if free:
         storage = free[0]
     else:
