@@ -230,17 +230,21 @@ class ExclusiveCategorical(D.Distribution):
             cells = cells + gain_weight * gain
         return torch.cat([cells, logits[..., -1:]], -1).masked_fill(taken > 0, float("-inf"))
 
-    def _own_first(self, goal: torch.Tensor) -> torch.Tensor:
+    def _own_first(self, goal: torch.Tensor, arrival: torch.Tensor | None = None,
+                   before: torch.Tensor | None = None) -> torch.Tensor:
         """[.., K, Z]: when each UAV would first cover each zone flying to goal [.., K] (share of the
-        episode; 1 where it does not: stay, or a zone outside its cell's window; the dummy entry too)."""
+        episode; 1 where it does not: stay, or a zone outside its cell's window; the dummy entry too).
+        arrival [.., K, C]: the UAVs' arrival times (default: the distribution's); before [.., Z]: a
+        first coverage to lower instead of 1 everywhere (the decoder's running one, with K = 1)."""
+        arrival = self.arrival if arrival is None else arrival
         n_cells = self.logits.shape[-1] - 1
         stay = goal >= n_cells
         cell = goal.clamp_max(n_cells - 1)
-        a = torch.where(stay, torch.ones_like(cell, dtype=self.arrival.dtype),
-                        self.arrival.gather(-1, cell[..., None]).squeeze(-1))  # [.., K]
+        a = torch.where(stay, torch.ones_like(cell, dtype=arrival.dtype),
+                        arrival.gather(-1, cell[..., None]).squeeze(-1))  # [.., K]
         win = self.window[..., None, :, :].expand(*cell.shape, *self.window.shape[-2:])  # [.., K, C, O]
         win = win.gather(-2, cell[..., None, None].expand(*cell.shape, 1, win.shape[-1])).squeeze(-2)  # [.., K, O]
-        own = torch.ones(*cell.shape, self.num_zones, dtype=a.dtype, device=a.device)
+        own = torch.ones(*cell.shape, self.num_zones, dtype=a.dtype, device=a.device) if before is None else before[..., None, :]
         return own.scatter_reduce(-1, win, a[..., None].expand_as(win).contiguous(), "amin")  # [.., K, Z]
 
     def _kept_after(self, order: torch.Tensor) -> torch.Tensor | None:
@@ -309,11 +313,7 @@ class ExclusiveCategorical(D.Distribution):
             if pressure is not None:  # taken @ overlap, one row at a time
                 pressure = pressure + self.overlap[pick.clamp_max(n - 2)] * (pick < n - 1)[..., None]
             if first is not None:  # the zones of the picked cell are covered from the UAV's arrival on
-                cell = pick.clamp_max(n - 2)
-                when = torch.where(pick >= n - 1, torch.ones_like(row[..., 0]),
-                                   arrival[..., i, :].gather(-1, cell[..., None]).squeeze(-1))
-                zones = self.window.gather(-2, cell[..., None, None].expand(*cell.shape, 1, self.window.shape[-1])).squeeze(-2)
-                first = first.scatter_reduce(-1, zones, when[..., None].expand_as(zones).contiguous(), "amin")
+                first = self._own_first(pick[..., None], arrival[..., i : i + 1, :], first)[..., 0, :]
                 first[..., -1] = 0.0
         return torch.empty_like(order).scatter_(-1, order, torch.stack(picks, -1))
 
