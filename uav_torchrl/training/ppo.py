@@ -231,12 +231,13 @@ def warm_start(p: PPOParts, cfg: DictConfig, progress: bool) -> dict:
     from uav_torchrl.training.imitation import imitate, imitation_data
 
     w = cfg.warm_start
+    planner = str(w.get("planner", "greedy"))
     generator = torch.Generator().manual_seed(int(cfg.seed))
     started = time.perf_counter()
     env = make_team_env(p.env_config, cfg.collector.num_envs, cfg.seed + 7919, p.settings, cfg.device, **p.plans)
-    data = imitation_data(env, int(w.decisions), generator, progress=progress, planner=str(w.get("planner", "greedy")))
+    data = imitation_data(env, int(w.decisions), generator, progress=progress, planner=planner)
     losses = imitate(p.actor, data, int(w.epochs), int(w.batch_size), float(w.lr), generator, progress=progress)
-    return {"decisions": int(w.decisions), "planner": str(w.get("planner", "greedy")), "loss_per_epoch": losses,
+    return {"decisions": int(w.decisions), "planner": planner, "loss_per_epoch": losses,
             "time_s": time.perf_counter() - started}
 
 
