@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -124,16 +125,24 @@ def test_wandb_offline_logger(tmp_path):
     assert any((tmp_path / "wandb").glob("offline-run-*"))
 
 
+def offline_run_id(folder_name):
+    """The run id in W&B's offline folder name `offline-run-<YYYYmmdd_HHMMSS>-<id>`; a second folder
+    opened in the same second gets a `-<n>` suffix, which is not part of the id."""
+    match = re.fullmatch(r"offline-run-\d{8}_\d{6}-([A-Za-z0-9]+)(?:-\d+)?", folder_name)
+    assert match, folder_name
+    return match.group(1)
+
+
 def test_wandb_resume_continues_the_same_run(tmp_path):
     """A stopped run keeps its W&B id in wandb_id.txt; resumed, it logs to that id again (offline:
     a second offline-run folder of the same run, which `wandb sync` merges), and no other id appears."""
     train(cfg_for("logger=wandb", "collector.total_frames=192"), str(tmp_path), stop_after_batches=1, progress=False)
     run_id = (tmp_path / "wandb_id.txt").read_text().strip()
     first = {p.name for p in (tmp_path / "wandb").glob("offline-run-*")}
-    assert [name.rsplit("-", 1)[1] for name in first] == [run_id]
+    assert [offline_run_id(name) for name in first] == [run_id]
     train(cfg_for("logger=wandb", "collector.total_frames=192", f"resume={tmp_path}"), str(tmp_path), progress=False)
     runs = {p.name for p in (tmp_path / "wandb").glob("offline-run-*")}
-    assert {name.rsplit("-", 1)[1] for name in runs} == {run_id} and (tmp_path / "wandb_id.txt").read_text().strip() == run_id
+    assert {offline_run_id(name) for name in runs} == {run_id} and (tmp_path / "wandb_id.txt").read_text().strip() == run_id
     assert (tmp_path / "metrics.json").is_file()
 
 
