@@ -1,11 +1,12 @@
 """Paper Fig. 2(b): accumulated reward per epoch of the paper DQN and the navigator, mean over seeds
-with 95 % bands.
+with 95 % bands, and the coverage score of their runs and the team navigator's (whose MAPPO history
+records coverage, not reward).
 
     python recipes/fig2b_reward_vs_epoch.py
     python recipes/fig2b_reward_vs_epoch.py seeds=1 quick=true hydra.run.dir=/tmp/fig2b
     python recipes/fig2b_reward_vs_epoch.py checkpoint=[a.pt,b.pt,c.pt]     # histories of trained runs
 
-Writes fig2b_reward_vs_epoch.{png,csv,json}. CSV: one row per method (dqn | navigator), series
+Writes fig2b_reward_vs_epoch.{png,csv,json}. CSV: one row per method (dqn | navigator | team), series
 (train_reward | train_coverage | eval_coverage) and epoch: method, series, epoch, frames, mean,
 ci_low, ci_high, n. Each method's reward is its own training reward (the JSON's runs say which).
 """
@@ -24,9 +25,12 @@ NAME = "fig2b_reward_vs_epoch"
 
 
 def per_epoch(hist: list[dict], key: str, num_envs: int, steps: int) -> dict[float, float]:
-    """{epoch: value}: the k-th finished round of num_envs parallel episodes ends at epoch k * num_envs."""
+    """{epoch: value}: the k-th finished round of num_envs parallel episodes ends at epoch k * num_envs
+    (entries without ``key`` skipped: the team navigator's history records coverage only)."""
     out = {}
     for h in hist:
+        if key not in h:
+            continue
         rounds = h["frames"] // (num_envs * steps)
         out[float(rounds * num_envs)] = float(h[key])
     return out
@@ -56,21 +60,24 @@ def figure(cfg: DictConfig) -> None:
     runs = {"dqn": F.dqn_checkpoints(cfg.checkpoints.dqn, overrides, reps, cfg.cache_dir)}
     if "navigator" in cfg.learned:
         runs["navigator"] = F.navigator_checkpoints(cfg, env_cfg, reps)[1]  # the training checkpoints (history)
+    if "team" in cfg.learned:
+        runs["team"] = F.team_checkpoints(cfg, env_cfg, reps)[1]
 
     rows, stats, meta = [], {}, {}
     for method, paths in runs.items():
         curves, meta[method] = curves_of(paths)
         for name, per_seed in curves.items():
-            epochs = sorted(set.intersection(*(set(c) for c in per_seed))) if per_seed else []
+            epochs = sorted(set.intersection(*(set(c) for c in per_seed))) if per_seed and all(per_seed) else []
             stats[method, name] = (epochs, [F.band(c[e] for c in per_seed) for e in epochs])
             for e, s in zip(*stats[method, name]):
                 rows.append({"method": method, "series": name, "epoch": e,
                              "frames": e * meta[method][0]["episode_steps"], **s})
 
     plt = F.apply_style()
-    fig, axes = plt.subplots(1, len(runs) + 1, figsize=(5 * (len(runs) + 1), 3.8))
+    with_reward = [m for m in runs if stats[m, "train_reward"][0]]  # a reward panel each (the team's MAPPO logs none)
+    fig, axes = plt.subplots(1, len(with_reward) + 1, figsize=(5 * (len(with_reward) + 1), 3.8))
     cov_ax = axes[-1]
-    for ax, method, letter in zip(axes, runs, "ab"):  # each method's own training reward, on its own axis
+    for ax, method, letter in zip(axes, with_reward, "ab"):  # each method's own training reward, on its own axis
         style = F.series_style(method)
         e, s = stats[method, "train_reward"]
         F.plot_band(ax, e, s, {**style, "label": f"{style['label']}, training episodes (epsilon-greedy)",
@@ -84,7 +91,10 @@ def figure(cfg: DictConfig) -> None:
         ax.set_title(f"({letter}) {title}{style['label']}, reward summed over {meta[method][0]['episode_steps']} slots\n"
                      f"{F.band_note(len(reps))}", fontsize=9)
         ax.legend(loc="lower right")
-        for name, what, marker, dash in (("train_coverage", "training (epsilon-greedy)", None, ":"),
+    for method in runs:
+        style = F.series_style(method)
+        explore = "sampled goals" if method == "team" else "epsilon-greedy"
+        for name, what, marker, dash in (("train_coverage", f"training ({explore})", None, ":"),
                                          ("eval_coverage", "greedy, validation seeds", style["marker"], "-")):
             e, s = stats[method, name]
             if e:
@@ -92,15 +102,16 @@ def figure(cfg: DictConfig) -> None:
                                            "linestyle": dash})
     cov_ax.set_xlabel("epoch (training episodes of one scenario)")
     cov_ax.set_ylabel("coverage score (mean $F_m/T$)")
-    cov_ax.set_title(f"({'bc'[len(runs) - 1]}) coverage score of the same runs")
+    cov_ax.set_title(f"({'abc'[len(with_reward)]}) coverage score of the same runs")
     cov_ax.legend(loc="lower right", fontsize=7)
     fig.tight_layout()
 
-    summary = {method: reward_summary(stats[method, "train_reward"], cfg.paper_knee_epoch) for method in runs}
+    summary = {method: reward_summary(stats[method, "train_reward"], cfg.paper_knee_epoch) for method in with_reward}
     paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start,
                             columns=["method", "series", "epoch", "frames", "mean", "ci_low", "ci_high", "n"],
                             dqn_checkpoints=runs["dqn"], navigator_checkpoints=runs.get("navigator"),
-                            runs=meta["dqn"], navigator_runs=meta.get("navigator"), summary=summary)
+                            team_checkpoints=runs.get("team"), runs=meta["dqn"], navigator_runs=meta.get("navigator"),
+                            team_runs=meta.get("team"), summary=summary)
     print(f"summary {summary}")
     print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
 

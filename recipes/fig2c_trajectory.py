@@ -1,5 +1,5 @@
-"""Paper Fig. 2(c): UAV navigation: trajectories of the paper DQN and of the navigator on the floor
-plan, and distance from take-off and coverage over time next to the baselines.
+"""Paper Fig. 2(c): UAV navigation: trajectories of the paper DQN, the navigator and the team navigator
+on the floor plan, and distance from take-off and coverage over time next to the baselines.
 
     python recipes/fig2c_trajectory.py
     python recipes/fig2c_trajectory.py seeds=1 quick=true hydra.run.dir=/tmp/fig2c
@@ -77,13 +77,14 @@ def figure(cfg: DictConfig) -> None:
     start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
     drawn = list(cfg.learned)  # one trajectory panel per learned policy
     if not drawn:
-        fail("learned", drawn, "must name dqn, navigator or both")
+        fail("learned", drawn, "must name some of dqn, navigator and team")
     overrides = F.env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
     ckpts = F.dqn_checkpoints(cfg.checkpoints.dqn, overrides, reps, cfg.cache_dir)
     config = F.base_env_config(cfg, ckpts[0])
     nav, _ = F.navigator_checkpoints(cfg, env_cfg, reps) if "navigator" in drawn else (None, None)
+    team, _ = F.team_checkpoints(cfg, env_cfg, reps) if "team" in drawn else (None, None)
     learned = F.Learned(policies=drawn, base=config, dqn=ckpts, navigator=nav, navigator_runs=None, drl_ec3=None,
-                        drl_ec3_status="not drawn")
+                        drl_ec3_status="not drawn", team=team)
 
     methods = [*drawn, *cfg.compare]
     runs: dict[str, list[dict]] = {m: [] for m in methods}
@@ -117,7 +118,8 @@ def figure(cfg: DictConfig) -> None:
     plt = F.apply_style()
     n = len(drawn)
     fig, axes = plt.subplots(1, n + 2, figsize=(4.7 * (n + 2), 4.3), gridspec_kw={"width_ratios": [1.05] * n + [1, 1]})
-    for ax, m, letter in zip(axes, drawn, "ab"):
+    letters = "abcdefg"
+    for ax, m, letter in zip(axes, drawn, letters):
         draw_trajectories(ax, plt, runs[m][0], config, t, f"({letter}) {F.series_style(m)['label']}")
     axes = axes[n - 1:]  # axes[1], axes[2]: the distance and coverage panels
     for m in methods:
@@ -127,11 +129,11 @@ def figure(cfg: DictConfig) -> None:
         F.plot_band(axes[2], t, curves[(m, "coverage")], style)
     axes[1].set_xlabel("time (s)")
     axes[1].set_ylabel("distance from take-off point (m), mean over UAVs")
-    axes[1].set_title(f"({'bcd'[n - 1]}) distance from the take-off point\n{F.band_note(len(runs[drawn[0]]))}")
+    axes[1].set_title(f"({letters[n]}) distance from the take-off point\n{F.band_note(len(runs[drawn[0]]))}")
     axes[1].legend(loc="upper left")
     axes[2].set_xlabel("time (s)")
     axes[2].set_ylabel("covered fraction of zones")
-    axes[2].set_title(f"({'cde'[n - 1]}) instantaneous coverage")
+    axes[2].set_title(f"({letters[n + 1]}) instantaneous coverage")
     axes[2].legend(loc="upper left")
     fig.tight_layout()
 

@@ -137,6 +137,32 @@ def test_fig2a_draws_the_given_navigator_in_its_own_observation(tmp_path):
     assert row["method"] == "navigator" and num(row, "coverage_mean") == pytest.approx(expected, abs=1e-6)
 
 
+def test_fig2a_draws_the_given_team_navigator_on_the_plain_env(tmp_path):
+    """checkpoints={team: RUN/checkpoint.pt}: the figure draws the policy that run selected (its
+    best_policy.pt), on the figure's own env (goals turned into moves inside the policy), and its
+    coverage equals a hand-built evaluation of that file on the paper preset."""
+    import shutil
+
+    from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
+    from uav_torchrl.evaluation import evaluate_policy
+    from uav_torchrl.training import load_policy
+
+    run = tmp_path / "run"
+    run.mkdir()
+    shutil.copy(ROOT / "checkpoints" / "team_navigator_paper_hall.pt", run / "best_policy.pt")
+    (run / "checkpoint.pt").write_bytes(b"")  # the run's last state: not the policy it delivers
+    (run / "metrics.json").write_text(json.dumps({"selected": {"file": "best_policy.pt", "frames": 0}}))
+    empty = tmp_path / "empty_cache"
+    r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", empty, f"checkpoints={{team: {run / 'checkpoint.pt'}}}",
+                   "policies=[team]", "ranges_zones=[2.0]", "upper_bound=false", "flight_bound=false")
+    assert r["team_checkpoints"] == [str(run / "best_policy.pt")] and not empty.exists()
+    (row,) = r["rows"]
+    config = UAVEnvConfig.paper(episode_steps=30, coverage_range_m=2.0 * ZONE_M)
+    policy = load_policy(str(run / "best_policy.pt"), UAVNavigationEnv(config, num_envs=1, seed=0))
+    expected = evaluate_policy(policy, config, seeds=[300000])["mean"]["coverage_score"]
+    assert row["method"] == "team" and num(row, "coverage_mean") == pytest.approx(expected, abs=1e-6)
+
+
 def test_selected_policy_is_the_kept_best_when_the_run_kept_one(tmp_path):
     (tmp_path / "checkpoint.pt").write_bytes(b"")
     assert F.selected_policy(str(tmp_path / "checkpoint.pt")) == str(tmp_path / "checkpoint.pt")  # no metrics.json
@@ -150,7 +176,9 @@ def test_selected_policy_is_the_kept_best_when_the_run_kept_one(tmp_path):
 def test_fig2b_reward_vs_epoch(tmp_path, cache):
     r = run_recipe("fig2b_reward_vs_epoch", tmp_path, cache, "seeds=2")  # two DQNs: real bands
     rows = r["rows"]
-    assert {row["method"] for row in rows} == {"dqn", "navigator"}
+    assert {row["method"] for row in rows} == {"dqn", "navigator", "team"}
+    # the team navigator's MAPPO history records coverage, not reward: its coverage series only
+    assert {row["series"] for row in rows if row["method"] == "team"} == {"train_coverage", "eval_coverage"}
     for method, runs in (("dqn", r["runs"]), ("navigator", r["navigator_runs"])):
         assert {"train_reward", "train_coverage", "eval_coverage"} <= {row["series"] for row in rows
                                                                        if row["method"] == method}

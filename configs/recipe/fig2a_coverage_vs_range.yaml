@@ -17,10 +17,12 @@ num_threads: 1           # torch.set_num_threads (1 is fastest on the shared 2-c
 cache_dir: outputs/figures/cache   # trained checkpoints, keyed by the hash of their training config
 
 env: {}                  # UAVEnvConfig overrides (paper preset when empty), for training and evaluation
-checkpoints: {dqn: null, navigator: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
+checkpoints: {dqn: null, navigator: null, team: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
 dqn:
   overrides: []          # Hydra overrides of configs/dqn_train.yaml (default: its full paper budget)
 navigator:                # the learned navigator (recipes/dqn_train.py model=navigator), one run per seed
+  overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
+team:                     # the team navigator (recipes/dqn_train.py model=team, MAPPO over goal actions), one run per seed
   overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
 drl_ec3:
   train: true            # train DRL-EC3 on this env when no checkpoint is given (cached)
@@ -33,7 +35,7 @@ drl_ec3:
               env.ec3_border_penalty=0.04, loss.reward_scale=25.0]
 
 ranges_zones: [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
-policies: [navigator, dqn, random, greedy, lloyd, evolutionary, frontier, milp]
+policies: [team, navigator, dqn, random, greedy, lloyd, evolutionary, frontier, milp]
 upper_bound: true        # static greedy placement (ignores flight): a reference, not a bound
 upper_bound_options: {rounds: 3, link_draws: 4}
 flight_bound: true       # the flight-aware LP upper bound, cached per config under cache_dir/flight_bound
@@ -54,6 +56,10 @@ quick_profile:
     overrides: [collector.num_envs=4, collector.frames_per_batch=64, collector.total_frames=256,
                 collector.learning_starts=64, optim.num_updates=2, eval.every_frames=128, eval.num_seeds=1,
                 eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=1000, buffer.n_steps=3]
+  team:
+    overrides: [collector.num_envs=2, collector.frames_per_batch=60, collector.total_frames=120, eval.every_frames=120,
+                eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, model.dim=16,
+                model.conv_channels=4, loss.minibatch_size=4]
   drl_ec3:
     train: false
   upper_bound_options: {rounds: 1, link_draws: 1}

@@ -17,12 +17,14 @@ num_threads: 1
 cache_dir: outputs/figures/cache
 
 env: {}
-checkpoints: {dqn: null, navigator: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
+checkpoints: {dqn: null, navigator: null, team: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
 dqn:
   overrides: []
 navigator:                # the learned navigator (recipes/dqn_train.py model=navigator), one run per seed
   overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
-learned: [dqn, navigator]  # whose training histories are drawn (dqn always)
+team:                     # the team navigator (recipes/dqn_train.py model=team, MAPPO over goal actions), one run per seed
+  overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
+learned: [dqn, navigator, team]  # whose training histories are drawn (dqn always)
 paper_knee_epoch: 300    # the paper: "the curve grows slowly as the epoch is more than 300"
 
 quick_profile:
@@ -36,6 +38,10 @@ quick_profile:
     overrides: [collector.num_envs=4, collector.frames_per_batch=64, collector.total_frames=256,
                 collector.learning_starts=64, optim.num_updates=2, eval.every_frames=128, eval.num_seeds=1,
                 eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=1000, buffer.n_steps=3]
+  team:
+    overrides: [collector.num_envs=2, collector.frames_per_batch=60, collector.total_frames=120, eval.every_frames=120,
+                eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, model.dim=16,
+                model.conv_channels=4, loss.minibatch_size=4]
 
 hydra:
   run:

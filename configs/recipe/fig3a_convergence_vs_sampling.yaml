@@ -19,10 +19,12 @@ num_threads: 1
 cache_dir: outputs/figures/cache
 
 env: {}
-checkpoints: {dqn: null, navigator: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
+checkpoints: {dqn: null, navigator: null, team: null, drl_ec3: null}  # trained checkpoints (path or list, one per seed) instead of training
 dqn:
   overrides: []
 navigator:                # the learned navigator (recipes/dqn_train.py model=navigator), one run per seed
+  overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
+team:                     # the team navigator (recipes/dqn_train.py model=team, MAPPO over goal actions), one run per seed
   overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
 drl_ec3:
   train: true
@@ -37,7 +39,7 @@ drl_ec3:
 speed_kmh: 10.0
 horizon_s: 200.0
 dts_s: [0.2, 0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0]
-policies: [navigator, dqn, frontier, evolutionary, lloyd]
+policies: [team, navigator, dqn, frontier, evolutionary, lloyd]
 
 quick_profile:
   seeds: 1
@@ -53,6 +55,10 @@ quick_profile:
     overrides: [collector.num_envs=4, collector.frames_per_batch=64, collector.total_frames=256,
                 collector.learning_starts=64, optim.num_updates=2, eval.every_frames=128, eval.num_seeds=1,
                 eval.final_episodes=1, checkpoint.every_frames=1000000000, buffer.size=1000, buffer.n_steps=3]
+  team:
+    overrides: [collector.num_envs=2, collector.frames_per_batch=60, collector.total_frames=120, eval.every_frames=120,
+                eval.num_seeds=1, eval.final_episodes=1, checkpoint.every_frames=1000000000, model.dim=16,
+                model.conv_channels=4, loss.minibatch_size=4]
   drl_ec3:
     train: false
 

@@ -12,10 +12,11 @@ What every figure recipe does the same way lives here:
 - ``replicates(cfg)``: one replicate per seed. Replicate i trains (or reuses) DQN number i and
   evaluates every policy on the held-out episode seeds of replicate i, so the 95 % band of a
   figure is over independent replicates of the whole pipeline (training and evaluation).
-- ``dqn_checkpoints`` / ``navigator_checkpoints`` / ``ddpg_checkpoints``: checkpoints given on the
-  command line are used as they are (cycled if fewer than the seeds); otherwise the paper DQN or
-  the navigator (recipes/dqn_train.py's ``train``, ``model=navigator``; the navigator's drawn
-  policy is the one its run selected, ``selected_policy``) or DRL-EC3
+- ``dqn_checkpoints`` / ``navigator_checkpoints`` / ``team_checkpoints`` / ``ddpg_checkpoints``:
+  checkpoints given on the command line are used (cycled if fewer than the seeds; a navigator's or
+  team navigator's run checkpoint.pt stands for the policy that run selected); otherwise the paper
+  DQN, the navigator or the team navigator (recipes/dqn_train.py's ``train``, ``model=navigator`` /
+  ``model=team``; the drawn policy is the one its run selected, ``selected_policy``) or DRL-EC3
   (``uav_torchrl.ddpg.train.train``) is trained into a cache folder keyed by
   a hash of its resolved training config; a cached run is reused when its saved config agrees on
   every setting both configs have (so a field the training code adds later with a default does
@@ -57,6 +58,7 @@ from uav_torchrl.figures.checkpoints import (  # noqa: F401
     load_ddpg,
     load_dqn,
     navigator_checkpoints,
+    team_checkpoints,
     navigator_config,
     policy_for,
     selected_policy,

@@ -222,10 +222,12 @@ class Learned:
     navigator_runs: list[str] | None  # their training checkpoints (history: fig2b)
     drl_ec3: list[str] | None
     drl_ec3_status: str
+    team: list[str] | None = None    # the team navigator's selected policies (model=team)
+    team_runs: list[str] | None = None
 
     def record(self) -> dict[str, Any]:
         """The checkpoints, for the figure's JSON."""
-        return {"dqn_checkpoints": self.dqn, "navigator_checkpoints": self.navigator,
+        return {"dqn_checkpoints": self.dqn, "navigator_checkpoints": self.navigator, "team_checkpoints": self.team,
                 "drl_ec3_checkpoints": self.drl_ec3, "drl_ec3_status": self.drl_ec3_status}
 
 
@@ -246,30 +248,44 @@ def navigator_checkpoints(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: lis
     """(policies, training checkpoints) of the navigator per replicate: ``checkpoints.navigator``
     (a path or list, cycled) as given, else ``recipes/dqn_train.py model=navigator`` + the figure's
     env + ``navigator.overrides``, trained once per seed into the cache (its selected policy)."""
-    given = _as_list((cfg.get("checkpoints") or {}).get("navigator"))
+    return _run_checkpoints("navigator", cfg, env_cfg, reps, log)
+
+
+def team_checkpoints(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dict], log=print
+                     ) -> tuple[list[str], list[str]]:
+    """(policies, training checkpoints) of the team navigator per replicate, as ``navigator_checkpoints``
+    with ``model=team`` (MAPPO over goal actions) and ``checkpoints.team`` / ``team.overrides``. A
+    given run's checkpoint.pt stands for the policy that run selected (its best_policy.pt) and
+    gives the training history."""
+    return _run_checkpoints("team", cfg, env_cfg, reps, log)
+
+
+def _run_checkpoints(method: str, cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dict], log=print
+                     ) -> tuple[list[str], list[str]]:
+    given = _as_list((cfg.get("checkpoints") or {}).get(method))
     if given:
-        paths = dqn_checkpoints(given, [], reps, cfg.cache_dir)
-        return paths, paths
-    nav = cfg.get("navigator") or {}
-    overrides = ["model=navigator", *env_overrides(env_cfg), *_as_list(nav.get("overrides"))]
+        runs = dqn_checkpoints(given, [], reps, cfg.cache_dir)
+        return [selected_policy(p) for p in runs], runs
+    overrides = [f"model={method}", *env_overrides(env_cfg), *_as_list((cfg.get(method) or {}).get("overrides"))]
     runs = [train_dqn(overrides, r["train_seed"], cfg.cache_dir, log) for r in reps]
     return [selected_policy(p) for p in runs], runs
 
 
 def learned_policies(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dict], log=print) -> Learned:
-    """The learned policies of a figure that compares them with the baselines: the paper DQN and
-    the navigator when ``cfg.policies`` names them, DRL-EC3 (added to the policies) when its
-    checkpoints exist (given or trained)."""
+    """The learned policies of a figure that compares them with the baselines: the paper DQN, the
+    navigator and the team navigator when ``cfg.policies`` names them, DRL-EC3 (added to the
+    policies) when its checkpoints exist (given or trained)."""
     policies = list(cfg.policies)
     overrides = env_overrides(env_cfg) + [str(o) for o in cfg.dqn.overrides]
     dqn = dqn_checkpoints(cfg.checkpoints.dqn, overrides, reps, cfg.cache_dir) if "dqn" in policies else None
     nav, nav_runs = navigator_checkpoints(cfg, env_cfg, reps, log) if "navigator" in policies else (None, None)
+    team, team_runs = team_checkpoints(cfg, env_cfg, reps, log) if "team" in policies else (None, None)
     base = base_env_config(cfg, dqn[0] if dqn else None)
     ec3, status = ddpg_checkpoints(cfg, ec3_fields(base, env_cfg), reps, cfg.cache_dir)
     if ec3:
         policies.append("drl_ec3")
     log(f"DRL-EC3: {status}")
-    return Learned(policies, base, dqn, nav, nav_runs, ec3, status)
+    return Learned(policies, base, dqn, nav, nav_runs, ec3, status, team, team_runs)
 
 
 def policy_for(name: str, config: UAVEnvConfig, rep: Mapping[str, Any], learned: Learned,
@@ -283,6 +299,8 @@ def policy_for(name: str, config: UAVEnvConfig, rep: Mapping[str, Any], learned:
     if name == "navigator":
         econf = navigator_config(config, learned.navigator[i])
         return load_dqn(learned.navigator[i], econf), econf
+    if name == "team":  # goals turned into moves inside the policy: it acts on the figure's env as it is
+        return load_dqn(learned.team[i], config), config
     if name == "drl_ec3":
         return load_ddpg(learned.drl_ec3[i], config), ec3_config(config, learned.drl_ec3[i])
     from uav_torchrl.baselines import make_baseline

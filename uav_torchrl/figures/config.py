@@ -61,7 +61,7 @@ def resolve(cfg: DictConfig, overrides: Sequence[str] | None = None, log=print) 
     return cfg
 
 
-LEARNED_METHODS = ("dqn", "navigator", "drl_ec3")
+LEARNED_METHODS = ("dqn", "navigator", "team", "drl_ec3")
 
 
 def check_inputs(cfg: DictConfig) -> None:
@@ -77,8 +77,8 @@ def check_inputs(cfg: DictConfig) -> None:
         for name in cfg.get(key) or []:
             if name not in allowed:
                 fail(key, list(cfg[key]), f"unknown policy {name!r}; allowed: {allowed}")
-    if set(cfg.get("learned") or []) - {"dqn", "navigator"}:
-        fail("learned", list(cfg.learned), "must name dqn, navigator or both")
+    if set(cfg.get("learned") or []) - {"dqn", "navigator", "team"}:
+        fail("learned", list(cfg.learned), "must name some of dqn, navigator and team")
     given = cfg.get("checkpoints")
     for key, paths in _leaves(OmegaConf.to_container(given) if isinstance(given, DictConfig) else {}).items():
         for path in [paths] if isinstance(paths, str) else paths or []:

@@ -8,15 +8,15 @@ from typing import Any
 
 # Okabe-Ito colours, plus a marker and a line style each, so the lines stay apart in greyscale.
 PALETTE = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#7F7F7F", "#882255",
-           "#332288"]
-MARKERS = ["o", "s", "^", "D", "v", "P", "X", "*", "h", "<"]
-LINESTYLES = ["-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1)), (0, (1, 1)), "-", "-", "-"]
+           "#332288", "#117733"]
+MARKERS = ["o", "s", "^", "D", "v", "P", "X", "*", "h", "<", "p"]
+LINESTYLES = ["-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1)), (0, (1, 1)), "-", "-", "-", "-"]
 SERIES = {
     "dqn": ("DQN (paper network)", 0), "drl_ec3": ("DRL-EC3 / DRL-JSAC (DDPG)", 1), "frontier": ("frontier (TF-UAV stand-in)", 2),
     "evolutionary": ("evolutionary (breeder GA)", 3), "lloyd": ("Lloyd / Voronoi", 4), "greedy": ("greedy SINR ascent", 5),
     "random": ("random", 7), "upper_bound": ("static greedy placement (ignores flight)", 6),
     "flight_bound": ("flight-aware upper bound (LP)", 6), "milp": ("MILP planner", 8),
-    "navigator": ("navigator (ours)", 9),
+    "navigator": ("navigator (per-UAV DQN, ours)", 9), "team": ("team navigator (MAPPO, ours)", 10),
 }
 
 
