@@ -179,8 +179,9 @@ class ExclusiveCategorical(D.Distribution):
       after a UAV will cover flying their current goals count as covered for it too, so each
       decision is one pass of coordinate ascent on the team's placement.
     ``log_prob(goal [.., K])`` -> [.., K]: each UAV's log-probability given the UAVs before it; their
-    sum is the joint one. ``sample()`` draws, ``mode`` (= ``deterministic_sample``) takes each UAV's
-    best cell in turn.
+    sum is the joint one (``conditional_logits`` gives the logits it normalises). ``sample()`` draws,
+    ``mode`` (= ``deterministic_sample``) takes each UAV's best cell in turn, ``epsilon_greedy`` mixes in
+    uniform picks.
     """
 
     arg_constraints: dict = {}
@@ -281,20 +282,25 @@ class ExclusiveCategorical(D.Distribution):
         before = (self.rank[..., None, :] < self.rank[..., :, None]).to(self.logits.dtype)  # [.., k, j]: j before k
         return (before @ chosen).clamp_max(1.0)
 
-    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+    def conditional_logits(self, value: torch.Tensor) -> torch.Tensor:
+        """[.., K, C + 1]: each UAV's logits given the goals ``value`` [.., K] of the UAVs decoded before
+        it (the cells they took masked, the gain and repulsion they cause), as the decoding sees them."""
         value = value.long()
         gain = None if self.window is None else self._gain(self._first_before(value), self.arrival)  # [.., K, C]
-        logits = self._adjusted(self._taken_before(value), self.logits, self.repulsion, gain, self.gain_weight)
-        return torch.log_softmax(logits, -1).gather(-1, value[..., None]).squeeze(-1)
+        return self._adjusted(self._taken_before(value), self.logits, self.repulsion, gain, self.gain_weight)
 
-    def _decode(self, greedy: bool) -> torch.Tensor:
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        value = value.long()
+        return torch.log_softmax(self.conditional_logits(value), -1).gather(-1, value[..., None]).squeeze(-1)
+
+    def _decode(self, greedy: bool, epsilon: float = 0.0, with_logits: bool = False):
         logits = self.logits
         k, n = logits.shape[-2], logits.shape[-1]
         order = self.rank.argsort(-1)  # [.., K]
         in_order = lambda t: None if t is None else t.gather(-2, order[..., None].expand(*order.shape, t.shape[-1]))  # noqa: E731
         rows, repulsion, weight, arrival = (in_order(t) for t in (logits, self.repulsion, self.gain_weight, self.arrival))
         taken = torch.zeros(*logits.shape[:-2], n, dtype=logits.dtype, device=logits.device)
-        picks = []
+        picks, picked = [], []
         first, kept = None, None
         pressure = None if self.overlap is None else torch.zeros_like(logits[..., 0, :-1])  # [.., C]
         if self.window is not None:
@@ -307,7 +313,11 @@ class ExclusiveCategorical(D.Distribution):
             row = self._adjusted(taken, rows[..., i, :], None if repulsion is None else repulsion[..., i, :], gain,
                                  None if weight is None else weight[..., i, :], pressure)
             pick = row.argmax(-1) if greedy else D.Categorical(logits=row).sample()
+            if epsilon > 0:  # a uniform draw among the cells still open to this UAV
+                uniform = D.Categorical(logits=torch.zeros_like(row).masked_fill(row == float("-inf"), float("-inf")))
+                pick = torch.where(torch.rand(pick.shape, device=pick.device) < epsilon, uniform.sample(), pick)
             picks.append(pick)
+            picked.append(row.gather(-1, pick[..., None]).squeeze(-1))
             taken.scatter_(-1, pick[..., None], 1.0)
             taken[..., -1] = 0.0
             if pressure is not None:  # taken @ overlap, one row at a time
@@ -315,12 +325,25 @@ class ExclusiveCategorical(D.Distribution):
             if first is not None:  # the zones of the picked cell are covered from the UAV's arrival on
                 first = self._own_first(pick[..., None], arrival[..., i : i + 1, :], first)[..., 0, :]
                 first[..., -1] = 0.0
-        return torch.empty_like(order).scatter_(-1, order, torch.stack(picks, -1))
+        goal = torch.empty_like(order).scatter_(-1, order, torch.stack(picks, -1))
+        if not with_logits:
+            return goal
+        return goal, torch.empty_like(rows[..., 0]).scatter_(-1, order, torch.stack(picked, -1))
+
+    def greedy_with_logits(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``mode`` [.., K] and each UAV's logit of its goal [.., K] given the UAVs before it (the max
+        of its ``conditional_logits(mode)``), in one decoding pass."""
+        return self._decode(greedy=True, with_logits=True)
 
     def sample(self, sample_shape=torch.Size()) -> torch.Tensor:
         if sample_shape != torch.Size():
             raise ValueError("ExclusiveCategorical draws one joint goal at a time")
         return self._decode(greedy=False)
+
+    def epsilon_greedy(self, epsilon: float) -> torch.Tensor:
+        """The greedy decoding where each UAV, in turn and with probability ``epsilon``, takes a uniform
+        draw among its allowed cells not taken before it (the DQN's exploration): goals [.., K]."""
+        return self._decode(greedy=True, epsilon=float(epsilon))
 
     @property
     def mode(self) -> torch.Tensor:

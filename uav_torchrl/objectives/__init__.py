@@ -163,3 +163,19 @@ def _mappo(actor, critic, *, clip_epsilon: float, entropy_coef: float, critic_co
 
 # build(actor, critic, **cfg.loss) -> (ClipPPOLoss, GAE), trained by the PPO loop over goal actions
 register_loss("mappo", _mappo, loop="uav_torchrl.training.ppo:train_ppo")
+
+
+def _goal_dqn(qvalue, *, gamma: float, loss_function: str = "l2", **_: Any) -> LossModule:
+    """DQN over goal actions: DQNLoss on each UAV's Q-value of its goal (training.goal_dqn.GoalQValue),
+    a target network, TD(0) per UAV: ("agents", "reward") [B, K, 1] with ("agents", "done" /
+    "terminated") of the same shape; gamma per decision."""
+    loss = DQNLoss(qvalue, loss_function=loss_function, delay_value=True, action_space="categorical")
+    agent = lambda name: ("agents", name)  # noqa: E731
+    loss.set_keys(action=agent("goal"), action_value=agent("action_value"), value=agent("chosen_action_value"),
+                  reward=agent("reward"), done=agent("done"), terminated=agent("terminated"))
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=float(gamma))
+    return loss
+
+
+# build(GoalQValue, **cfg.loss) -> DQNLoss, trained by the team navigator's loop over goal actions
+register_loss("goal_dqn", _goal_dqn, loop="uav_torchrl.training.goal_dqn:train_goal_dqn")

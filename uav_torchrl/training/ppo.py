@@ -1,4 +1,4 @@
-"""The team navigator's loop: MAPPO over goal actions, from TorchRL's parts (``loss=mappo``).
+"""The team navigator's loop (``train_team``), and MAPPO over goal actions from TorchRL's parts (``loss=mappo``).
 
     collect whole episodes of decisions (Collector over the batched env + GoalActions, the
     ProbabilisticActor sampling one joint goal per decision)
@@ -8,6 +8,8 @@
        checkpoint; at the end the final evaluation on the test seeds.
 An optional warm start (``warm_start.*``) first imitates a planner's targets (greedy or the GA).
 Frames are scenario-slots, as in the DQN loop: one decision is ``team.decision_every`` frames.
+The loop itself (``train_team``) takes the learner's parts: MAPPO's (``build_ppo``) or the DQN's over
+the same goals (``training/goal_dqn.py``, ``loss=goal_dqn``).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from __future__ import annotations
 import time
 from functools import partial
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -146,15 +148,15 @@ def ppo_update(loss: ClipPPOLoss, optimizer, rb: ReplayBuffer, epochs: int, max_
 
 
 # ------------------------------------------------------------------ set-up
-def validate_ppo(cfg: DictConfig) -> None:
-    """The common checks, then MAPPO's: one-line ValueErrors naming the key, before anything runs."""
+def validate_team(cfg: DictConfig) -> None:
+    """The common checks, then those of every team learner: one-line ValueErrors naming the key."""
     validate_common(cfg)
     env_config = B.make_env_config(cfg.env)
     if env_config.action_mode != "discrete":
         raise ValueError(f"env.action_mode={env_config.action_mode!r}: goal actions fly discrete moves; use discrete")
     model = cfg.get("model") or {}
     if model.get("name") != "team":
-        raise ValueError(f"model.name={model.get('name')!r}: loss=mappo trains the team navigator (model=team)")
+        raise ValueError(f"model.name={model.get('name')!r}: loss={cfg.loss.name} trains the team navigator (model=team)")
     s = team_settings(model)
     for key in ("decision_every", "cell_stride", "dim", "heads", "conv_channels"):
         positive_int(f"model.{key}", s[key])
@@ -168,12 +170,6 @@ def validate_ppo(cfg: DictConfig) -> None:
                          f"model.decision_every = {c.num_envs * s['decision_every']} (frames are scenario-slots)")
     if steps % s["decision_every"]:
         raise ValueError(f"model.decision_every={s['decision_every']}: must divide env.episode_steps={steps}")
-    for key in ("epochs", "minibatch_size"):
-        positive_int(f"loss.{key}", cfg.loss[key])
-    for key in ("clip_epsilon", "entropy_coef", "critic_coef", "gamma", "lmbda"):
-        value = cfg.loss[key]
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:
-            raise ValueError(f"loss.{key}={value!r}: must be a number >= 0")
     if float((cfg.get("curriculum") or {}).get("random_start_fraction", 0.0)) > 0:
         raise ValueError("curriculum.random_start_fraction: not available with model=team (the team navigator "
                          "trains on the configured take-off)")
@@ -182,9 +178,28 @@ def validate_ppo(cfg: DictConfig) -> None:
         raise ValueError(f"warm_start.decisions={warm.get('decisions')!r}: must be an integer >= 0 (0: no warm start)")
 
 
+def non_negative(cfg: DictConfig, *keys: str) -> None:
+    """cfg.loss[key] must be a number >= 0 for each key: else a one-line ValueError naming it."""
+    for key in keys:
+        value = cfg.loss[key]
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:
+            raise ValueError(f"loss.{key}={value!r}: must be a number >= 0")
+
+
+def validate_ppo(cfg: DictConfig) -> None:
+    """validate_team, then MAPPO's own loss settings."""
+    validate_team(cfg)
+    for key in ("epochs", "minibatch_size"):
+        positive_int(f"loss.{key}", cfg.loss[key])
+    non_negative(cfg, "clip_epsilon", "entropy_coef", "critic_coef", "gamma", "lmbda")
+
+
 @dataclass
 class PPOParts:
-    """Everything build_ppo makes (TorchRL parts), passed to the phases below."""
+    """Everything build_ppo makes (TorchRL parts). What ``train_team`` uses of a learner's parts:
+    env_config, eval_config, settings, plans, actor (the goal policy's ProbabilisticActor, whose
+    weights are the checkpoint's "model"), collector, policy (the greedy GoalPolicy), model_record,
+    and the methods learn, state and restore."""
 
     env_config: Any
     eval_config: Any
@@ -201,8 +216,28 @@ class PPOParts:
     model_record: dict
     plans: dict  # the curriculum's plan mix (the warm start's env gets the same)
 
+    def learn(self, data, cfg: DictConfig, counters: RunCounters) -> dict:
+        """The update phase of a collected batch: GAE, then the PPO epochs; returns the logged terms."""
+        self.rb.extend(advantages(self, data, cfg.model.get("credit", "marginal")))
+        terms = ppo_update(self.loss, self.optimizer, self.rb, int(cfg.loss.epochs), float(cfg.optim.max_grad_norm))
+        counters.updates += int(cfg.loss.epochs) * len(self.rb) // int(cfg.loss.minibatch_size)
+        return terms
 
-def build_ppo(cfg: DictConfig) -> PPOParts:
+    def state(self) -> dict:
+        """What checkpoint.pt holds beyond the run record and counters."""
+        return {"model": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                "optimizer": self.optimizer.state_dict()}
+
+    def restore(self, resume: dict) -> None:
+        """Weights, optimizer and RNG of a checkpoint (the collector starts fresh episodes: resume is
+        not bit-exact for this loop, each batch being whole episodes)."""
+        self.actor.load_state_dict(resume["model"])
+        self.critic.load_state_dict(resume["critic"])
+        self.optimizer.load_state_dict(resume["optimizer"])
+        torch.set_rng_state(resume["rng"]["torch"])
+
+
+def build_ppo(cfg: DictConfig, run_dir: str) -> PPOParts:
     """The decision env, actor, critic, collector, on-policy buffer, loss and optimizer of cfg."""
     c, device = cfg.collector, cfg.device
     env_config = B.make_env_config(cfg.env)
@@ -226,7 +261,7 @@ def build_ppo(cfg: DictConfig) -> PPOParts:
                     {"name": "team", **settings}, plans)
 
 
-def warm_start(p: PPOParts, cfg: DictConfig, progress: bool) -> dict:
+def warm_start(p, cfg: DictConfig, progress: bool) -> dict:
     """warm_start.*: imitate a planner's targets (training/imitation.py) before PPO; returns its log."""
     from uav_torchrl.training.imitation import imitate, imitation_data
 
@@ -263,22 +298,7 @@ def batch_metrics(data, terms: dict, counters: RunCounters) -> dict[str, float]:
     return metrics
 
 
-def ppo_checkpoint(p: PPOParts, run_dir: str, record: dict, counters: RunCounters) -> None:
-    write_checkpoint(run_dir, record, counters, {
-        "model": p.actor.state_dict(), "critic": p.critic.state_dict(), "optimizer": p.optimizer.state_dict(),
-    })
-
-
-def restore_ppo(p: PPOParts, resume: dict) -> None:
-    """Weights, optimizer and RNG of a checkpoint (the collector starts fresh episodes: resume is
-    not bit-exact for this loop, each batch being whole episodes)."""
-    p.actor.load_state_dict(resume["model"])
-    p.critic.load_state_dict(resume["critic"])
-    p.optimizer.load_state_dict(resume["optimizer"])
-    torch.set_rng_state(resume["rng"]["torch"])
-
-
-def validate_ppo_policy(p: PPOParts, cfg: DictConfig, seeds: list[int], counters: RunCounters, metrics: dict) -> None:
+def validate_team_policy(p, cfg: DictConfig, seeds: list[int], counters: RunCounters, metrics: dict) -> None:
     """phases.validate_and_select of the greedy team policy (the actor in eval mode; keep-best keeps its weights)."""
     p.actor.eval()
     validate_and_select(p.policy, p.eval_config, seeds, cfg.device, counters.frames, metrics, counters,
@@ -289,24 +309,31 @@ def validate_ppo_policy(p: PPOParts, cfg: DictConfig, seeds: list[int], counters
 # ------------------------------------------------------------------ the loop
 def train_ppo(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = None, progress: bool = True) -> dict:
     """MAPPO over goal actions (module docstring); metrics as the DQN loop's."""
-    validate_ppo(cfg)
+    return train_team(cfg, run_dir, validate_ppo, build_ppo, "MAPPO", stop_after_batches=stop_after_batches,
+                      progress=progress)
+
+
+def train_team(cfg: DictConfig, run_dir: str, validate: Callable, build: Callable, learner: str, *,
+               stop_after_batches: int | None = None, progress: bool = True) -> dict:
+    """The team navigator's loop over the phases: validate(cfg), build(cfg, run_dir) -> the learner's
+    parts (see PPOParts), then collect, parts.learn, validate and select, checkpoint, final evaluation."""
+    validate(cfg)
     resume = start_run(cfg, run_dir)
-    p = build_ppo(cfg)
+    p = build(cfg, run_dir)
     counters = RunCounters.resumed(resume)
     warm = None
     if resume is not None:
-        restore_ppo(p, resume)
+        p.restore(resume)
     elif int((cfg.get("warm_start") or {}).get("decisions", 0)) > 0:
         warm = warm_start(p, cfg, progress)
         p.collector.update_policy_weights_()
     logger = make_run_logger(cfg, run_dir)
     record = run_record(cfg, p.env_config, p.model_record)
-    credit = cfg.model.get("credit", "marginal")
     every = p.settings["decision_every"]
     eval_seeds = [cfg.eval.seed_offset + i for i in range(cfg.eval.num_seeds)]
     if counters.frames == 0:  # the initial policy (the decoder's planner, or the warm start's): a keep-best candidate
         metrics: dict[str, float] = {}
-        validate_ppo_policy(p, cfg, eval_seeds, counters, metrics)
+        validate_team_policy(p, cfg, eval_seeds, counters, metrics)
         if warm is not None:
             warm["validation_coverage_score"] = metrics["eval/coverage_score"]
         log_metrics(logger, metrics, 0)
@@ -324,14 +351,12 @@ def train_ppo(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None =
             counters.frames += data.numel() * every
             counters.batches += 1
             batches_this_call += 1
-            p.rb.extend(advantages(p, data, credit))
-            terms = ppo_update(p.loss, p.optimizer, p.rb, int(cfg.loss.epochs), float(cfg.optim.max_grad_norm))
-            counters.updates += int(cfg.loss.epochs) * len(p.rb) // int(cfg.loss.minibatch_size)
+            terms = p.learn(data, cfg, counters)
             p.collector.update_policy_weights_()
             with timeit("log"):
                 metrics = batch_metrics(data, terms, counters)
                 if counters.frames >= next_eval or counters.frames >= total_frames:
-                    validate_ppo_policy(p, cfg, eval_seeds, counters, metrics)
+                    validate_team_policy(p, cfg, eval_seeds, counters, metrics)
                     next_eval += cfg.eval.every_frames
                 log_metrics(logger, metrics, counters.frames)
                 bar.update(data.numel() * every)
@@ -339,14 +364,14 @@ def train_ppo(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None =
                                  if k in ("train/coverage", "train/entropy", "eval/coverage_score")})
             interrupted = stop.requested or (stop_after_batches is not None and batches_this_call >= stop_after_batches)
             if counters.frames >= next_ckpt or interrupted:
-                ppo_checkpoint(p, run_dir, record, counters)
+                write_checkpoint(run_dir, record, counters, p.state())
                 next_ckpt = next_multiple(counters.frames, cfg.checkpoint.every_frames)
             if interrupted:
                 bar.close()
                 p.collector.shutdown()
                 return stopped_in_training(stop, run_dir, counters.frames, total_frames, logger)
         train_time_s = counters.train_time_s()
-        ppo_checkpoint(p, run_dir, record, counters)
+        write_checkpoint(run_dir, record, counters, p.state())
         p.collector.shutdown()
     except BaseException:
         stop.restore()
@@ -363,7 +388,7 @@ def train_ppo(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None =
     p.actor.eval()
     return finish_run(
         p.policy, p.eval_config, cfg, cfg.device, run_dir, logger, counters.history, run_info=run_info,
-        title=f"team navigator (MAPPO, goal actions), K={p.env_config.num_uavs}",
+        title=f"team navigator ({learner}, goal actions), K={p.env_config.num_uavs}",
         logged=("coverage_score", "fairness", "mean_sinr_db", "episode_reward", "crash_rate"), signals=stop,
     )
 
