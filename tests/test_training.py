@@ -43,10 +43,12 @@ def cfg_for(*overrides: str):
 
 
 def test_registry_and_configs_agree():
-    registered = sorted(LOSSES + ["mappo"])  # the DQN family, and MAPPO (the team navigator's loop, tests/test_team.py)
+    # the DQN family, and the team navigator's learners: MAPPO (tests/test_team.py) and DQN over goals (test_goal_dqn.py)
+    registered = sorted(LOSSES + ["mappo", "goal_dqn"])
     assert available_losses() == registered
     assert sorted(p.stem for p in Path(CONFIGS, "loss").glob("*.yaml")) == registered
     assert get_loss_entry("mappo").loop == "uav_torchrl.training.ppo:train_ppo"
+    assert get_loss_entry("goal_dqn").loop == "uav_torchrl.training.goal_dqn:train_goal_dqn"
 
 
 def test_env_overrides_without_plus():
