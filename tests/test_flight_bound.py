@@ -228,6 +228,38 @@ def test_bound_is_cached_and_a_solve_says_so_first(tmp_path, optima, capfd):
 
 
 
+def test_two_callers_of_one_bound_solve_it_once(tmp_path, optima, monkeypatch):
+    """Two callers that need the same uncached bound at once (make -j2 figures): the second waits
+    for the first's solve (a lock per cache entry) and reads its result; the LP is solved once."""
+    import threading
+
+    import uav_torchrl.baselines.flight_bound as fb
+
+    solves, solve = [], fb._solve
+
+    def slow_solve(*args):
+        solves.append(args)
+        time.sleep(0.5)  # the other caller arrives while this one solves
+        return solve(*args)
+
+    monkeypatch.setattr(fb, "_solve", slow_solve)
+    monkeypatch.setattr(fb, "_MEMORY", {})
+    cfg = optima[("open", 2, 5)][0]
+    results = [None, None]
+
+    def call(i):
+        results[i] = solve_flight_bound(cfg, coarse_slots=2, cache_dir=tmp_path, verbose=False)
+
+    threads = [threading.Thread(target=call, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+        time.sleep(0.1)
+    for t in threads:
+        t.join()
+    assert len(solves) == 1
+    assert [r["cached"] for r in results] == [False, True] and results[0]["bound"] == results[1]["bound"]
+
+
 def _preset(name: str) -> UAVEnvConfig:
     """The env config recipes/evaluate.py builds for env=<name> (paper values, then the preset's fields)."""
     import yaml

@@ -17,6 +17,7 @@ bounds the coverage score of every policy (the SINR condition is dropped: a rela
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import math
@@ -549,20 +550,34 @@ def solve_flight_bound(
     (build + solve, this process), "sizes", "status", "cached", "coarse_slots", "block"}. block None:
     default_block. Cached in memory and (unless cache_dir is None) as JSON in
     cache_dir, keyed by the hash of the fields in BOUND_FIELDS and the options. A config that is neither
-    shipped nor cached is solved; with ``verbose`` a line says so first and HiGHS logs its progress."""
-    from scipy.optimize import linprog
-
+    shipped nor cached is solved (once: another process asking for it meanwhile waits for it); with
+    ``verbose`` a line says so first and HiGHS logs its progress."""
     block = default_block(config, coarse_slots) if block is None else block
     key = bound_cache_key(config, coarse_slots, block)
     if key in _MEMORY:
         return {**_MEMORY[key], "cached": True}
     if key in shipped_bounds():
         return {**shipped_bounds()[key], "cached": True}
-    path = None if cache_dir is None else Path(cache_dir) / f"{key}.json"
-    if path is not None and path.is_file():
-        result = json.loads(path.read_text())
-        _MEMORY[key] = result
-        return {**result, "cached": True}
+    if cache_dir is None:
+        return _solve(config, coarse_slots, block, time_limit_s, verbose, key, None)
+    path = Path(cache_dir) / f"{key}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # processes that need the same bound (make -j2 figures, a figure beside evaluate.py) wait here
+    # for the one solving it instead of solving it twice
+    with open(path.with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if path.is_file():
+            result = json.loads(path.read_text())
+            _MEMORY[key] = result
+            return {**result, "cached": True}
+        return _solve(config, coarse_slots, block, time_limit_s, verbose, key, path)
+
+
+def _solve(config: UAVEnvConfig, coarse_slots: int, block: int, time_limit_s: float, verbose: bool, key: str,
+           path: Path | None) -> dict[str, Any]:
+    """Build and solve the LP of solve_flight_bound, keep its result in memory and (path) as JSON."""
+    from scipy.optimize import linprog
+
     start, cpu = time.perf_counter(), time.process_time()
     lp = build_flight_lp(config, coarse_slots, block)
     built = time.perf_counter()
@@ -581,7 +596,6 @@ def solve_flight_bound(
               "status": res.message, "coarse_slots": coarse_slots, "block": block, "config": {f: getattr(config, f) for f in BOUND_FIELDS}}
     _MEMORY[key] = result
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
         dump_json(result, path)
     return {**result, "cached": False}
 
