@@ -98,8 +98,7 @@ def main(argv: list[str] | None = None) -> None:
         "compile": cfg.compile,
         "num_envs": cfg.collector.num_envs,
         "frames_per_batch": fpb,
-        "updates_per_batch": cfg.optim.num_updates,
-        "batch_size": cfg.buffer.batch_size,
+        **dict(zip(("updates_per_batch", "batch_size"), learner_batch(cfg))),
         "frames": metrics["frames"],
         "loop_frames_per_s": round(learn_frames / max(loop_s - warm_s, 1e-9), 1),
         "collect_frames_per_s": round(collect_fps, 1),
@@ -123,6 +122,16 @@ def main(argv: list[str] | None = None) -> None:
           f"| {row['num_envs']} | {fpb} | {row['updates_per_batch']} "
           f"| {row['loop_frames_per_s']} | {row['collect_frames_per_s']} | {row['updates_per_s']} | "
           f"{row['projected_budget_min']} |")
+
+
+def learner_batch(cfg) -> tuple[int, int]:
+    """(gradient steps per collected batch, samples per step) of the configured learner."""
+    if cfg.loss.name == "goal_dqn":
+        return int(cfg.loss.updates_per_batch), int(cfg.loss.batch_size)
+    if cfg.loss.name == "mappo":  # loss.epochs passes over the batch's decisions, in minibatches
+        decisions = cfg.collector.frames_per_batch // cfg.model.decision_every
+        return int(cfg.loss.epochs) * decisions // int(cfg.loss.minibatch_size), int(cfg.loss.minibatch_size)
+    return int(cfg.optim.num_updates), int(cfg.buffer.batch_size)
 
 
 if __name__ == "__main__":
