@@ -36,8 +36,8 @@ def figure(cfg: DictConfig) -> None:
     per_point: dict[str, list[list[dict]]] = {p: [] for p in policies}
     bound: list[list[float]] = []
     flight: list[list[float]] = []
-    for r in cfg.ranges_zones:
-        config = base.replace(coverage_range_m=float(r) * zone)
+    configs = [base.replace(coverage_range_m=float(r) * zone) for r in cfg.ranges_zones]
+    for r, config in zip(cfg.ranges_zones, configs):
         for name in policies:
             values = []
             for rep in reps:
@@ -48,8 +48,11 @@ def figure(cfg: DictConfig) -> None:
         if cfg.upper_bound:
             opts = OmegaConf.to_container(cfg.upper_bound_options, resolve=True)
             bound.append([coverage_upper_bound(config, seed=rep["eval_seeds"][0], **opts)["coverage_score"] for rep in reps])
+    # the flight-aware bounds last (LPs of minutes each unless shipped or cached): every policy's
+    # numbers are in before the longest part starts
+    opts = {"cache_dir": f"{cfg.cache_dir}/flight_bound", **OmegaConf.to_container(cfg.flight_bound_options, resolve=True)}
+    for r, config in zip(cfg.ranges_zones, configs):
         if cfg.flight_bound:  # one value per config (it holds for every seed), cached under cache_dir
-            opts = {"cache_dir": f"{cfg.cache_dir}/flight_bound", **OmegaConf.to_container(cfg.flight_bound_options, resolve=True)}
             value = solve_flight_bound(config, **opts)["bound"]
             flight.append([value] * len(reps))
             print(f"R_c={r:.2f} zones flight-aware upper bound={value:.3f}")
