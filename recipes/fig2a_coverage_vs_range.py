@@ -53,9 +53,13 @@ def figure(cfg: DictConfig) -> None:
     opts = {"cache_dir": f"{cfg.cache_dir}/flight_bound", **OmegaConf.to_container(cfg.flight_bound_options, resolve=True)}
     for r, config in zip(cfg.ranges_zones, configs):
         if cfg.flight_bound:  # one value per config (it holds for every seed), cached under cache_dir
-            value = solve_flight_bound(config, **opts)["bound"]
+            try:
+                value = solve_flight_bound(config, **opts)["bound"]
+                print(f"R_c={r:.2f} zones flight-aware upper bound={value:.3f}")
+            except RuntimeError as exc:  # HiGHS stopped short (its time limit): a gap in the series, not a lost figure
+                value = None
+                print(f"R_c={r:.2f} zones flight-aware upper bound: left out, {exc}")
             flight.append([value] * len(reps))
-            print(f"R_c={r:.2f} zones flight-aware upper bound={value:.3f}")
 
     # ---- CSV rows and plot
     rows, summary = [], {}
@@ -83,7 +87,7 @@ def figure(cfg: DictConfig) -> None:
             rows.append({"method": name, "range_zones": xi, "range_m": xi * zone, "coverage_mean": s["mean"],
                          "coverage_ci_low": s["ci_low"], "coverage_ci_high": s["ci_high"], "n": s["n"],
                          "fairness_mean": F.band(f)["mean"] if f and f[0] is not None else None,
-                         "per_seed": ";".join(f"{v:.5f}" for v in c)})
+                         "per_seed": ";".join("" if v is None else f"{v:.5f}" for v in c)})
     ax.axvspan(2.4, 3.1, color="0.85", alpha=0.5, lw=0, label="paper: DRL-JSAC best (2.4-3.1)")
     ax.set_xlabel(f"coverage range $R_c$ ({F.ZONE_UNIT}; 1 = {zone:.3f} m)")
     ax.set_ylabel("coverage score (mean over zones of $F_m/T$)")

@@ -163,6 +163,17 @@ def test_fig2a_draws_the_given_team_navigator_on_the_plain_env(tmp_path):
     assert row["method"] == "team" and num(row, "coverage_mean") == pytest.approx(expected, abs=1e-6)
 
 
+def test_fig2a_leaves_out_a_flight_bound_the_solver_did_not_finish(tmp_path):
+    """An LP stopped by its time limit is a gap in the bound's series (n = 0 in the CSV, null in
+    the JSON), not a lost figure: every policy's numbers are still written."""
+    r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", tmp_path / "cache", "policies=[random]",
+                   "ranges_zones=[2.0]", "upper_bound=false", "+flight_bound_options.time_limit_s=0.01")
+    rows = {row["method"]: row for row in r["rows"]}
+    assert rows["flight_bound"]["n"] == "0" and math.isnan(num(rows["flight_bound"], "coverage_mean"))
+    assert int(rows["random"]["n"]) == 1 and 0.0 < num(rows["random"], "coverage_mean") < 1.0
+    assert r["summary"]["flight_bound"]["coverage_mean"] == [None]
+
+
 def test_selected_policy_is_the_kept_best_when_the_run_kept_one(tmp_path):
     (tmp_path / "checkpoint.pt").write_bytes(b"")
     assert F.selected_policy(str(tmp_path / "checkpoint.pt")) == str(tmp_path / "checkpoint.pt")  # no metrics.json
