@@ -44,3 +44,25 @@ def write_floorplan(tmp_path: Path):
         return str(path)
 
     return write
+
+
+TINY_TEAM = ["model=team", "env=small", "logger=none", "collector.num_envs=2", "collector.frames_per_batch=40",
+             "collector.total_frames=80", "eval.every_frames=80", "eval.num_seeds=1", "eval.final_episodes=1",
+             "checkpoint.every_frames=80", "model.dim=16", "model.conv_channels=4", "env.episode_steps=20"]
+
+
+@pytest.fixture
+def tiny_team_config():
+    """configs/dqn_train.yaml with model=team at a smoke test's size (2 scenarios, 80 frames, a
+    16-wide network on env=small), plus the given overrides."""
+    from hydra import compose, initialize_config_dir
+
+    from uav_torchrl.training import register_configs
+
+    register_configs()
+
+    def make(*overrides: str):
+        with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "configs"), version_base="1.3"):
+            return compose("dqn_train", overrides=[*TINY_TEAM, *overrides])
+
+    return make

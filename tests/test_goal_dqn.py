@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 
 import pytest
 import torch
@@ -107,21 +106,12 @@ def test_compact_replay_rebuilds_the_team_observation():
         assert torch.allclose(rebuilt[key].float(), td[key].float(), atol=1e-6), key
 
 
-def test_goal_dqn_smoke_trains_evaluates_and_loads_at_another_team_size(tmp_path):
+def test_goal_dqn_smoke_trains_evaluates_and_loads_at_another_team_size(tmp_path, tiny_team_config):
     """Smoke test: the shipped command with model=team loss=goal_dqn runs end to end, and load_policy
     flies its checkpoint on the plain env with another K, no cell given to two UAVs."""
-    from hydra import compose, initialize_config_dir
+    from uav_torchrl.training import load_policy, train
 
-    from uav_torchrl.training import load_policy, register_configs, train
-
-    register_configs()
-    with initialize_config_dir(config_dir=os.path.abspath("configs"), version_base="1.3"):
-        cfg = compose("dqn_train", overrides=[
-            "model=team", "loss=goal_dqn", "env=small", "logger=none", "collector.num_envs=2",
-            "collector.frames_per_batch=40", "collector.total_frames=80", "eval.every_frames=80", "eval.num_seeds=1",
-            "eval.final_episodes=1", "checkpoint.every_frames=80", "model.dim=16", "model.conv_channels=4",
-            "loss.batch_size=4", "loss.updates_per_batch=2", "env.episode_steps=20",
-        ])
+    cfg = tiny_team_config("loss=goal_dqn", "loss.batch_size=4", "loss.updates_per_batch=2")
     metrics = train(cfg, str(tmp_path), progress=False)
     assert metrics["frames"] == 80 and metrics["updates"] == 4 and metrics["crash_rate"] == 0.0
     env = UAVNavigationEnv(UAVEnvConfig.paper(**{**SMALL, "num_uavs": 5}), seed=0)

@@ -264,22 +264,11 @@ def test_planner_cells_are_distinct_and_nearest():
     assert grid.cell_zone[cells[0, 1]] in (1 * g + 3, 3 * g + 1)  # two hops away, the nearest free cells
 
 
-def test_mappo_smoke_trains_evaluates_and_loads(tmp_path):
+def test_mappo_smoke_trains_evaluates_and_loads(tmp_path, tiny_team_config):
     """Smoke test: the shipped command with loss=mappo runs end to end; load_policy flies the checkpoint."""
-    from hydra import compose, initialize_config_dir
+    from uav_torchrl.training import load_policy, train
 
-    from uav_torchrl.training import load_policy, register_configs, train
-
-    register_configs()
-    import os
-
-    with initialize_config_dir(config_dir=os.path.abspath("configs"), version_base="1.3"):
-        cfg = compose("dqn_train", overrides=[
-            "model=team", "env=small", "logger=none", "collector.num_envs=2", "collector.frames_per_batch=40",
-            "collector.total_frames=80", "warm_start.decisions=4", "warm_start.epochs=1", "eval.every_frames=80",
-            "eval.num_seeds=1", "eval.final_episodes=1", "checkpoint.every_frames=80", "model.dim=16",
-            "model.conv_channels=4", "loss.minibatch_size=4", "env.episode_steps=20",
-        ])
+    cfg = tiny_team_config("warm_start.decisions=4", "warm_start.epochs=1", "loss.minibatch_size=4")
     metrics = train(cfg, str(tmp_path), progress=False)
     assert metrics["frames"] == 80 and metrics["crash_rate"] == 0.0
     policy = load_policy(str(tmp_path / "checkpoint.pt"), UAVNavigationEnv(small(num_uavs=3)))

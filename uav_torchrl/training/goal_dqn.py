@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl._utils import timeit
@@ -37,10 +37,9 @@ from torchrl.objectives import DQNLoss, SoftUpdate
 
 from uav_torchrl.envs.goals import GOAL_KEY, POSITION_KEY, GoalGrid, GoalPolicy, team_observation
 from uav_torchrl.objectives import get_loss_entry
-from uav_torchrl.training import builders as B
 from uav_torchrl.training.phases import RunCounters, positive_int
 from uav_torchrl.training.ppo import (
-    assign_credit, make_team_actor, make_team_env, non_negative, team_policy, team_settings, train_team, validate_team,
+    assign_credit, make_team_actor, non_negative, team_collector, team_policy, team_setup, train_team, validate_team,
 )
 from uav_torchrl.training.replay import replay_transforms
 
@@ -211,28 +210,20 @@ class GoalDQNParts:
 
 def build_goal_dqn(cfg: DictConfig, run_dir: str) -> GoalDQNParts:
     """The decision env, the team actor as a Q-network, the explorer, collector, buffer, DQNLoss, target updater."""
-    c, device, lc = cfg.collector, cfg.device, cfg.loss
-    env_config = B.make_env_config(cfg.env)
-    settings = team_settings(OmegaConf.to_container(cfg.model, resolve=True))
-    curriculum = cfg.get("curriculum") or {}
-    plans = dict(fixed_plans=tuple(curriculum.get("fixed_plans", ()) or ()),
-                 fixed_plan_share=float(curriculum.get("fixed_plan_share", 0.0)))
-    env = make_team_env(env_config, c.num_envs, cfg.seed, settings, device, **plans)
+    t, device, lc = team_setup(cfg), cfg.device, cfg.loss
+    env_config, eval_config, settings, plans, env = t.env_config, t.eval_config, t.settings, t.plans, t.env
     actor = make_team_actor(settings, log_prob=False).to(device)
     explorer = EpsilonGreedyGoals(actor, float(lc.eps_init))
-    every = settings["decision_every"]
-    collector = Collector(env, explorer, frames_per_batch=c.frames_per_batch // every,
-                          total_frames=-(-c.total_frames // every), device=device, auto_register_policy_transforms=False)
+    collector = team_collector(t, explorer, cfg)
     rb = TensorDictReplayBuffer(storage=LazyTensorStorage(int(lc.buffer_size), device=device), batch_size=int(lc.batch_size),
                                 transform=replay_transforms(1, float(lc.gamma), CompactTeam(env.transform.grid)),
                                 generator=torch.Generator().manual_seed(int(cfg.seed)))
     loss = get_loss_entry(lc.name).build(GoalQValue(actor, float(lc.q_scale)), **lc)
     optimizer = torch.optim.Adam(actor.parameters(), lr=float(cfg.optim.lr))
-    eval_config = env_config.replace(**dict(cfg.eval.get("env") or {}))
     return GoalDQNParts(env_config, eval_config, settings, env, actor, explorer, collector, rb, loss,
                         SoftUpdate(loss, tau=float(lc.tau)), optimizer,
                         team_policy(actor, eval_config, settings, device, seed=int(cfg.eval.seed_offset)),
-                        {"name": "team", **settings}, plans, collector.total_frames * every)
+                        {"name": "team", **settings}, plans, collector.total_frames * settings["decision_every"])
 
 
 def train_goal_dqn(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = None, progress: bool = True) -> dict:

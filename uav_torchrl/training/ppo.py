@@ -237,25 +237,49 @@ class PPOParts:
         torch.set_rng_state(resume["rng"]["torch"])
 
 
-def build_ppo(cfg: DictConfig, run_dir: str) -> PPOParts:
-    """The decision env, actor, critic, collector, on-policy buffer, loss and optimizer of cfg."""
-    c, device = cfg.collector, cfg.device
+@dataclass
+class TeamSetup:
+    """What every team learner builds alike from cfg (``team_setup``)."""
+
+    env_config: Any
+    eval_config: Any
+    settings: dict
+    plans: dict  # the curriculum's plan mix (the warm start's env gets the same)
+    env: TransformedEnv  # the decision env (GoalActions) of the collector
+
+
+def team_setup(cfg: DictConfig) -> TeamSetup:
+    """The env configs, the team settings, the plan mix and the collector's decision env of cfg."""
     env_config = B.make_env_config(cfg.env)
     settings = team_settings(OmegaConf.to_container(cfg.model, resolve=True))
     curriculum = cfg.get("curriculum") or {}
     plans = dict(fixed_plans=tuple(curriculum.get("fixed_plans", ()) or ()),
                  fixed_plan_share=float(curriculum.get("fixed_plan_share", 0.0)))
-    env = make_team_env(env_config, c.num_envs, cfg.seed, settings, device, **plans)
+    env = make_team_env(env_config, cfg.collector.num_envs, cfg.seed, settings, cfg.device, **plans)
+    eval_config = env_config.replace(**dict(cfg.eval.get("env") or {}))
+    return TeamSetup(env_config, eval_config, settings, plans, env)
+
+
+def team_collector(setup: TeamSetup, policy, cfg: DictConfig) -> Collector:
+    """A Collector of decisions over setup.env: frames (scenario-slots) counted as decisions."""
+    every = setup.settings["decision_every"]
+    return Collector(setup.env, policy, frames_per_batch=cfg.collector.frames_per_batch // every,
+                     total_frames=-(-cfg.collector.total_frames // every), device=cfg.device,
+                     auto_register_policy_transforms=False)
+
+
+def build_ppo(cfg: DictConfig, run_dir: str) -> PPOParts:
+    """The decision env, actor, critic, collector, on-policy buffer, loss and optimizer of cfg."""
+    t, device = team_setup(cfg), cfg.device
+    settings = t.settings
     actor, critic = make_team_actor(settings).to(device), make_team_critic(settings).to(device)
-    decisions_per_batch = c.frames_per_batch // settings["decision_every"]
-    collector = Collector(env, actor, frames_per_batch=decisions_per_batch,
-                          total_frames=-(-c.total_frames // settings["decision_every"]), device=device,
-                          auto_register_policy_transforms=False)
+    collector = team_collector(t, actor, cfg)
+    decisions_per_batch = cfg.collector.frames_per_batch // settings["decision_every"]
     rb = ReplayBuffer(storage=LazyTensorStorage(decisions_per_batch, device=device),
                       sampler=SamplerWithoutReplacement(), batch_size=int(cfg.loss.minibatch_size))
     loss, gae = get_loss_entry(cfg.loss.name).build(actor, critic, **cfg.loss)
     optimizer = torch.optim.Adam(loss.parameters(), lr=float(cfg.optim.lr))
-    eval_config = env_config.replace(**dict(cfg.eval.get("env") or {}))
+    env_config, eval_config, env, plans = t.env_config, t.eval_config, t.env, t.plans
     return PPOParts(env_config, eval_config, settings, env, actor, critic, collector, rb, loss, gae, optimizer,
                     team_policy(actor, eval_config, settings, device, seed=int(cfg.eval.seed_offset)),
                     {"name": "team", **settings}, plans)
