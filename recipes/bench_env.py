@@ -15,8 +15,8 @@ Prints an aligned table and writes every number with the machine's description t
 Then, at B = ``--variants-batch-size`` (256) on the CPU, the cost of the legal-move masks and of the
 ``observation="local"`` views: ``env.step`` of the paper preset without masks (the mask function
 replaced by a no-op, for this measurement only), with masks (the shipped env), with
-``observation="local"`` (masks and views), and the mask (``env._mask``) and the views
-(``local_views``) alone, in wall time and in process CPU time (the shared machine's load inflates wall
+``observation="local"`` (masks and views), the mask (``env._mask``) and the views (``local_views``)
+alone, and one copy of the views' bytes (the floor of any kernel that writes them), in wall time and in process CPU time (the shared machine's load inflates wall
 time), round-robin over the variants; and the bytes per frame a navigator replay buffer stores
 with ``RebuildViews`` (views dropped) against storing the views as float32.
 """
@@ -239,14 +239,16 @@ def print_table(result: dict) -> None:
 
 class VariantTask:
     """Times one mask / view variant at B: env.step (kind "no_mask", "mask", "local") or a pure
-    function on the env's current state ("legal_moves": env._mask, "local_views"); wall and CPU seconds."""
+    function on the env's current state ("legal_moves": env._mask, "local_views"), or "views_copy": one copy
+    of the views' bytes (the two outputs of local_views, into kept tensors), the least any kernel that
+    writes them from memory can take; wall and CPU seconds."""
 
     def __init__(self, config: UAVEnvConfig, kind: str, batch: int) -> None:
         if kind.endswith("_alt"):
             s, sc, cell = ARGS.alt_views
             config = config.replace(view_size=int(s), coarse_view_size=int(sc), coarse_cell_m=cell)
             kind = kind[: -len("_alt")]
-        obs = "local" if kind in ("local", "local_views") else config.observation
+        obs = "local" if kind in ("local", "local_views", "views_copy") else config.observation
         self.env = UAVNavigationEnv(config.replace(observation=obs), num_envs=batch, seed=ARGS.seed)
         self.kind = kind
         if kind == "no_mask":
@@ -265,6 +267,12 @@ class VariantTask:
             env._mask(s["position_m"])  # legal_moves against the walls near each UAV's zone, as env.step does
         elif self.kind == "local_views":
             local_views(env.view_tables, s["position_m"], s["covered_count"], s["steps"], s["link_map"], s["plan_index"])
+        elif self.kind == "views_copy":
+            if not hasattr(self, "copies"):
+                views = local_views(env.view_tables, s["position_m"], s["covered_count"], s["steps"], s["link_map"], s["plan_index"])
+                self.copies = [(v.clone(), torch.empty_like(v)) for v in views]
+            for source, target in self.copies:
+                target.copy_(source)
 
     def repeat(self) -> tuple[float, float]:
         self.env.reset()
@@ -302,7 +310,7 @@ def buffer_bytes(config: UAVEnvConfig) -> dict:
 
 def run_variants(config: UAVEnvConfig) -> dict:
     batch = ARGS.variants_batch_size
-    kinds = ("no_mask", "mask", "local", "legal_moves", "local_views")
+    kinds = ("no_mask", "mask", "local", "legal_moves", "local_views", "views_copy")
     if ARGS.alt_views:
         kinds += ("local_alt", "local_views_alt")
     tasks = {kind: VariantTask(config, kind, batch) for kind in kinds}
@@ -321,6 +329,7 @@ def run_variants(config: UAVEnvConfig) -> dict:
         out[f"mask_cost_{basis}"] = m["mask"] / m["no_mask"] - 1.0
         out[f"local_vs_rss_{basis}"] = m["local"] / m["mask"] - 1.0
         out[f"views_alone_vs_step_{basis}"] = m["local_views"] / m["mask"]
+        out[f"views_copy_vs_step_{basis}"] = m["views_copy"] / m["mask"]
         out[f"mask_alone_vs_step_{basis}"] = m["legal_moves"] / m["no_mask"]
         if ARGS.alt_views:
             out[f"local_alt_vs_rss_{basis}"] = m["local_alt"] / m["mask"] - 1.0
@@ -334,14 +343,16 @@ def print_variants(v: dict) -> None:
     print(f"\nmasks and views at B = {v['batch_size']}, K = {v['num_uavs']} (cpu; medians; S = {v['view_size']}, "
           f"Sc = {v['coarse_view_size']}):")
     names = {"no_mask": "env.step rss, no mask", "mask": "env.step rss (shipped: with mask)",
-             "local": "env.step local (mask + views)", "legal_moves": "the mask alone (env._mask)", "local_views": "local_views alone"}
+             "local": "env.step local (mask + views)", "legal_moves": "the mask alone (env._mask)", "local_views": "local_views alone",
+             "views_copy": "one copy of the views' bytes"}
     if v["alt_views"]:
         names.update({"local_alt": f"env.step local, views {v['alt_views']}", "local_views_alt": "local_views alone, those views"})
     for kind, name in names.items():
         print(f"  {name:36s} {v['per_step_wall_s'][kind] * 1e3:8.2f} ms wall {v['per_step_cpu_s'][kind] * 1e3:8.2f} ms cpu")
     for basis in ("wall", "cpu"):
         print(f"  [{basis}] masks add {100 * v[f'mask_cost_{basis}']:.1f} % to env.step; observation=local adds "
-              f"{100 * v[f'local_vs_rss_{basis}']:.1f} % (views alone {100 * v[f'views_alone_vs_step_{basis}']:.1f} % of a step)")
+              f"{100 * v[f'local_vs_rss_{basis}']:.1f} % (views alone {100 * v[f'views_alone_vs_step_{basis}']:.1f} % of a step, "
+              f"one copy of their bytes {100 * v[f'views_copy_vs_step_{basis}']:.1f} %)")
         if v["alt_views"]:
             print(f"  [{basis}] with views {v['alt_views']}: observation=local adds {100 * v[f'local_alt_vs_rss_{basis}']:.1f} % "
                   f"(views alone {100 * v[f'views_alt_alone_vs_step_{basis}']:.1f} %)")
