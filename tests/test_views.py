@@ -21,6 +21,18 @@ from uav_torchrl.envs.views import RebuildViews
 CELL = 7.8125  # half a zone
 
 
+@pytest.fixture(params=["kernel", "tensor"])
+def views_path(request, monkeypatch):
+    """Runs a test with local_views's C kernel (views_c) and with its tensor path on the CPU."""
+    from uav_torchrl.envs import views_c
+
+    if request.param == "tensor":
+        monkeypatch.setattr(views_c, "_library", None)
+    elif views_c.library() is None:
+        pytest.fail("the views kernel did not build here (see the warning): the kernel path would go untested")
+    return request.param
+
+
 def make_env(k=4, **overrides):
     return UAVNavigationEnv(
         **{"num_envs": 2, "num_uavs": k, "num_antennas": 8, "observation": "local", "seed": 0, **overrides}
@@ -96,7 +108,7 @@ def test_other_uavs_channel_hand_case():
     assert not td["agents", "view"][:, 0, 1].any()
 
 
-def test_kept_grids_give_the_views_of_fresh_ones_through_steps_resets_and_replays():
+def test_kept_grids_give_the_views_of_fresh_ones_through_steps_resets_and_replays(views_path):
     """local_views keeps its grids between calls (only the parts a call writes change): through env
     steps, a partial reset (every zone of scenario 0 uncovered again) and a replay-like batch of
     unrelated states, its views equal those of tables made fresh for each call (whose views are
@@ -318,7 +330,7 @@ def random_state(env, gen, nb):
     ("paper_hall", {"k": 32, "coarse_cell_m": 17 * 15.625}),  # p = 17, K = 32: the box sums are not packed
     ("maze", {"view_size": 11, "coarse_view_size": 7, "coarse_cell_m": 140.625}),
 ])
-def test_views_equal_the_reference_bit_for_bit_on_random_states(plan, overrides, write_floorplan):
+def test_views_equal_the_reference_bit_for_bit_on_random_states(plan, overrides, write_floorplan, views_path):
     from uav_torchrl.envs.views import local_views
 
     if plan == "yaml":
@@ -333,7 +345,7 @@ def test_views_equal_the_reference_bit_for_bit_on_random_states(plan, overrides,
         assert torch.equal(view, want_view) and torch.equal(coarse, want_coarse), nb
 
 
-def test_a_kept_view_never_changes_and_a_dropped_one_is_reused():
+def test_a_kept_view_never_changes_and_a_dropped_one_is_reused(views_path):
     """local_views writes into the storage of an earlier output only once nothing else holds it
     (a tensor, a view of one, or a numpy array)."""
     from uav_torchrl.envs.views import local_views
@@ -360,7 +372,7 @@ def test_a_kept_view_never_changes_and_a_dropped_one_is_reused():
     assert array.ctypes.data not in ptrs(fourth) and (array == before).all()
 
 
-def test_views_first_made_in_inference_mode_are_made_outside_it_too():
+def test_views_first_made_in_inference_mode_are_made_outside_it_too(views_path):
     """The kept grids and outputs of a call under torch.inference_mode serve later calls outside it."""
     from uav_torchrl.envs.views import local_views, view_tables
 
@@ -384,3 +396,29 @@ def test_link_map_update_hand_case():
     ok = torch.tensor([[False, True, False, False]])
     assert update_link_map(link_map, position, ok, 10.0, 2).tolist() == [[0.5, 1.0, 0.5, 1.0]]
     assert link_map.tolist() == [[1.0, 0.5, 0.0, 1.0]]  # the input is not changed
+
+
+def test_the_kernel_builds_where_a_compiler_is_and_falls_back_with_a_warning_where_none_is(monkeypatch, tmp_path):
+    import shutil
+
+    from uav_torchrl.envs import views_c
+
+    if shutil.which("cc"):
+        assert views_c.library() is not None
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    monkeypatch.setenv("UAV_TORCHRL_CACHE", str(tmp_path))
+    with pytest.warns(UserWarning, match="no C compiler"):
+        assert views_c._build_and_load() is None
+    monkeypatch.setenv("CC", "cc")
+    monkeypatch.setenv("UAV_TORCHRL_VIEWS", "torch")
+    monkeypatch.setattr(views_c, "_library", False)
+    assert views_c.library() is None  # switched off
+
+
+def test_the_kernel_refuses_a_plan_index_outside_its_tables(views_path):
+    from uav_torchrl.envs.views import local_views
+
+    env = make_env(k=4, floorplan="paper_hall")
+    position, count, steps, link, plan = random_state(env, torch.Generator().manual_seed(4), 2)
+    with pytest.raises(IndexError):
+        local_views(env.view_tables, position, count, steps, link, plan + 1)

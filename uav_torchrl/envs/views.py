@@ -17,6 +17,7 @@ import torch.nn.functional as F
 from tensordict import TensorDictBase
 from torchrl.envs import Transform
 
+from uav_torchrl.envs import views_c
 from uav_torchrl.world.raster import wall_cells
 
 FINE_CHANNELS = ("walls", "other_uavs", "not_covered")
@@ -146,6 +147,15 @@ def _output(kept: list, shape: tuple[int, ...], dtype: torch.dtype, dev: torch.d
 MAX_CACHED_GRIDS = 4  # per ViewTables: distinct (scenarios, dtype, device, thread) keys kept
 
 
+def _kept(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[list, list]:
+    """The storages of the earlier fine and coarse views of the kernel path (see _output), per (nb, dtype,
+    device, thread)."""
+    key = ("outputs", nb, dtype, str(dev), threading.get_ident())
+    if key not in t.grids and len(t.grids) >= MAX_CACHED_GRIDS:
+        t.grids.pop(next(iter(t.grids)))
+    return t.grids.setdefault(key, ([], []))
+
+
 def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[torch.Tensor, torch.Tensor, tuple[list, list]]:
     """The two grids local_views gathers from, made once per (nb, dtype, device, thread) and kept, and
     the storages of its earlier fine and coarse views (see _output).
@@ -187,12 +197,23 @@ def local_views(
     per scenario on a padded grid (the walls once per plan, see _grids); every row of every UAV's
     window is then a run of consecutive elements of it, and all of them are gathered with one
     index_select, on the CPU into the storage of an earlier call's views once nothing holds them
-    (see _output).
+    (see _output). On the CPU, for float32 states, the C kernel of views_c computes the same values
+    bit for bit in one pass, one scenario at a time (this tensor path is its fallback).
     """
     t = tables
     nb, k = position_m.shape[:2]
     g, s, sc, p, h = t.grid_size, t.view_size, t.coarse_size, t.pool, t.view_size // 2
     dev, dtype = position_m.device, covered_count.dtype
+    pool = t.fine_walls.shape[0]
+    if dev.type == "cpu" and nb and not 0 <= int(plan_index.min()) <= int(plan_index.max()) < pool:  # (no sync on GPUs)
+        raise IndexError(f"plan_index must lie in [0, {pool}), the plans of these view tables; got "
+                         f"{int(plan_index.min())} ... {int(plan_index.max())}")
+    lib = views_c.library() if dev.type == "cpu" and dtype == torch.float32 else None
+    if lib is not None:  # the CPU kernel (views_c): the same values, about half the time
+        kept = _kept(t, nb, dtype, dev)
+        view, coarse = _output(kept[0], (nb, k, 3, s, s), dtype, dev), _output(kept[1], (nb, k, 5, sc, sc), dtype, dev)
+        views_c.fill_views(lib, t, position_m, covered_count, steps, link_map, plan_index, view, coarse)
+        return view, coarse
     n, pool = t.fine_cells, t.fine_walls.shape[0]
     width = height = n + 2 * h
     fine, coarse_grid, kept = _grids(t, nb, dtype, dev)
