@@ -16,7 +16,8 @@ Then, at B = ``--variants-batch-size`` (256) on the CPU, the cost of the legal-m
 ``observation="local"`` views: ``env.step`` of the paper preset without masks (the mask function
 replaced by a no-op, for this measurement only), with masks (the shipped env), with
 ``observation="local"`` (masks and views), the mask (``env._mask``) and the views (``local_views``)
-alone, and one copy of the views' bytes (the floor of any kernel that writes them), in wall time and in process CPU time (the shared machine's load inflates wall
+alone (with the C kernel of ``views_c`` where it builds, and with the tensor path), and one copy of the
+views' bytes (the floor of any kernel that writes them), in wall time and in process CPU time (the shared machine's load inflates wall
 time), round-robin over the variants; and the bytes per frame a navigator replay buffer stores
 with ``RebuildViews`` (views dropped) against storing the views as float32.
 """
@@ -98,6 +99,7 @@ from tqdm import tqdm  # noqa: E402
 from uav_torchrl.bench import NumpyUAVEnv  # noqa: E402
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
 from uav_torchrl.jsonio import dump_json  # noqa: E402
+from uav_torchrl.envs import views_c  # noqa: E402
 from uav_torchrl.envs.views import RebuildViews, local_views  # noqa: E402
 
 try:  # optional: also caps pools that ignore the environment variables
@@ -248,7 +250,7 @@ class VariantTask:
             s, sc, cell = ARGS.alt_views
             config = config.replace(view_size=int(s), coarse_view_size=int(sc), coarse_cell_m=cell)
             kind = kind[: -len("_alt")]
-        obs = "local" if kind in ("local", "local_views", "views_copy") else config.observation
+        obs = "local" if kind in ("local", "local_views", "local_views_tensor", "views_copy") else config.observation
         self.env = UAVNavigationEnv(config.replace(observation=obs), num_envs=batch, seed=ARGS.seed)
         self.kind = kind
         if kind == "no_mask":
@@ -267,6 +269,12 @@ class VariantTask:
             env._mask(s["position_m"])  # legal_moves against the walls near each UAV's zone, as env.step does
         elif self.kind == "local_views":
             local_views(env.view_tables, s["position_m"], s["covered_count"], s["steps"], s["link_map"], s["plan_index"])
+        elif self.kind == "local_views_tensor":  # the tensor path (the kernel switched off for this call)
+            kernel, views_c._library = views_c._library, None
+            try:
+                local_views(env.view_tables, s["position_m"], s["covered_count"], s["steps"], s["link_map"], s["plan_index"])
+            finally:
+                views_c._library = kernel
         elif self.kind == "views_copy":
             if not hasattr(self, "copies"):
                 views = local_views(env.view_tables, s["position_m"], s["covered_count"], s["steps"], s["link_map"], s["plan_index"])
@@ -310,7 +318,7 @@ def buffer_bytes(config: UAVEnvConfig) -> dict:
 
 def run_variants(config: UAVEnvConfig) -> dict:
     batch = ARGS.variants_batch_size
-    kinds = ("no_mask", "mask", "local", "legal_moves", "local_views", "views_copy")
+    kinds = ("no_mask", "mask", "local", "legal_moves", "local_views", "local_views_tensor", "views_copy")
     if ARGS.alt_views:
         kinds += ("local_alt", "local_views_alt")
     tasks = {kind: VariantTask(config, kind, batch) for kind in kinds}
@@ -319,6 +327,7 @@ def run_variants(config: UAVEnvConfig) -> dict:
         for kind, task in tasks.items():
             times[kind].append(task.repeat())
     out = {"batch_size": batch, "num_uavs": config.num_uavs, "view_size": config.view_size,
+           "views_path": "C kernel (views_c)" if views_c.library() is not None else "tensor path",
            "coarse_view_size": config.coarse_view_size, "per_step_wall_s": {}, "per_step_cpu_s": {}}
     for kind in kinds:
         out["per_step_wall_s"][kind] = statistics.median(t[0] for t in times[kind])
@@ -341,10 +350,10 @@ def run_variants(config: UAVEnvConfig) -> dict:
 
 def print_variants(v: dict) -> None:
     print(f"\nmasks and views at B = {v['batch_size']}, K = {v['num_uavs']} (cpu; medians; S = {v['view_size']}, "
-          f"Sc = {v['coarse_view_size']}):")
+          f"Sc = {v['coarse_view_size']}; views: {v['views_path']}):")
     names = {"no_mask": "env.step rss, no mask", "mask": "env.step rss (shipped: with mask)",
              "local": "env.step local (mask + views)", "legal_moves": "the mask alone (env._mask)", "local_views": "local_views alone",
-             "views_copy": "one copy of the views' bytes"}
+             "local_views_tensor": "local_views, tensor path", "views_copy": "one copy of the views' bytes"}
     if v["alt_views"]:
         names.update({"local_alt": f"env.step local, views {v['alt_views']}", "local_views_alt": "local_views alone, those views"})
     for kind, name in names.items():
