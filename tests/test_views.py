@@ -405,6 +405,8 @@ def test_the_kernel_builds_where_a_compiler_is_and_falls_back_with_a_warning_whe
 
     if shutil.which("cc"):
         assert views_c.library() is not None
+        monkeypatch.setenv("UAV_TORCHRL_CACHE", str(tmp_path / "fresh"))  # built anew, not a cached library
+        assert views_c._build_and_load() is not None and len(list((tmp_path / "fresh").glob("views_kernel-*.so"))) == 1
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
     monkeypatch.setenv("UAV_TORCHRL_CACHE", str(tmp_path))
     with pytest.warns(UserWarning, match="no C compiler"):
