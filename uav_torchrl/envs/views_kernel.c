@@ -100,9 +100,10 @@ int local_views(const uint8_t *fine_walls, const float *coarse_walls, const floa
     float divisor[4] = {(float)others, 0.0f, (float)(p * p), (float)(2 * p * p)};
     for (int b = 0; b < nb; b++) {
         const float *cov = covered + (long)b * m, *lnk = link + (long)b * m, *pos = position_m + (long)b * k * 2;
-        for (int u = 0; u < 2 * k; u++) {  /* fine cell (round half to even, as torch.round) and zone */
-            cl[u] = imin(imax((int)nearbyintf(pos[u] / cell_m), 0), n - 1);
-            zn[u] = imin(imax((int)floorf(pos[u] / zone_m), 0), g - 1);
+        for (int u = 0; u < 2 * k; u++) {  /* fine cell (round half to even, as torch.round) and zone, clamped to
+                                              the hall first (the same cells; NaN to 0, never converted) */
+            cl[u] = (int)nearbyintf(fminf(fmaxf(pos[u] / cell_m, 0.0f), (float)(n - 1)));
+            zn[u] = (int)floorf(fminf(fmaxf(pos[u] / zone_m, 0.0f), (float)(g - 1)));
         }
         /* fine planes: zones not covered (the fine rows of one zone row are equal); other UAVs, and which
            UAVs share their cell with another (counts first, then the 0 / 1 channel) */
