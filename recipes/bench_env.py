@@ -16,9 +16,9 @@ Then, at B = ``--variants-batch-size`` (256) on the CPU, the cost of the legal-m
 ``observation="local"`` views: ``env.step`` of the paper preset without masks (the mask function
 replaced by a no-op, for this measurement only), with masks (the shipped env), with
 ``observation="local"`` (masks and views), the mask (``env._mask``) and the views (``local_views``)
-alone (with the C kernel of ``views_c`` where it builds, and with the tensor path), and one copy of the
-views' bytes (the floor of any kernel that writes them), in wall time and in process CPU time (the shared machine's load inflates wall
-time), round-robin over the variants; and the bytes per frame a navigator replay buffer stores
+alone (with the C kernel of ``views_c`` where it builds, and with the tensor path), and one copy of
+the views' bytes (the floor of any kernel that writes them), in wall time and in process CPU time
+(the shared machine's load inflates wall time), round-robin over the variants; and the bytes per frame a navigator replay buffer stores
 with ``RebuildViews`` (views dropped) against storing the views as float32.
 """
 
@@ -97,9 +97,8 @@ import torchrl  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from uav_torchrl.bench import NumpyUAVEnv  # noqa: E402
-from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
+from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv, views_c  # noqa: E402
 from uav_torchrl.jsonio import dump_json  # noqa: E402
-from uav_torchrl.envs import views_c  # noqa: E402
 from uav_torchrl.envs.views import RebuildViews, local_views  # noqa: E402
 
 try:  # optional: also caps pools that ignore the environment variables

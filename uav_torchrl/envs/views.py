@@ -214,7 +214,7 @@ def local_views(
         view, coarse = _output(kept[0], (nb, k, 3, s, s), dtype, dev), _output(kept[1], (nb, k, 5, sc, sc), dtype, dev)
         views_c.fill_views(lib, t, position_m, covered_count, steps, link_map, plan_index, view, coarse)
         return view, coarse
-    n, pool = t.fine_cells, t.fine_walls.shape[0]
+    n = t.fine_cells
     width = height = n + 2 * h
     fine, coarse_grid, kept = _grids(t, nb, dtype, dev)
     plan = plan_index.reshape(nb).long()
