@@ -424,3 +424,24 @@ def test_the_kernel_refuses_a_plan_index_outside_its_tables(views_path):
     position, count, steps, link, plan = random_state(env, torch.Generator().manual_seed(4), 2)
     with pytest.raises(IndexError):
         local_views(env.view_tables, position, count, steps, link, plan + 1)
+
+
+def test_the_kernel_gives_the_same_views_on_any_number_of_threads():
+    """The kernel shares the scenarios among torch's number of threads; 9 scenarios on 1, 2 and 4."""
+    from uav_torchrl.envs import views_c
+    from uav_torchrl.envs.views import local_views
+
+    if views_c.library() is None:
+        pytest.fail("the views kernel did not build here")
+    env = make_env(k=5, floorplan="maze")
+    state = random_state(env, torch.Generator().manual_seed(5), 9)
+    threads = torch.get_num_threads()
+    try:
+        views = []
+        for n in (1, 2, 4):
+            torch.set_num_threads(n)
+            views.append([x.clone() for x in local_views(env.view_tables, *state)])
+    finally:
+        torch.set_num_threads(threads)
+    want = reference_views(env.view_tables, *state)
+    assert all(torch.equal(v[0], want[0]) and torch.equal(v[1], want[1]) for v in views)

@@ -4,10 +4,12 @@
    UAV's windows from them; this kernel builds one scenario's planes at a time in scratch memory that
    stays in the cache (the fine other-UAV and not-covered planes, the coarse zone means in the tensor
    path's grid layout), copies each UAV's windows out of them, and writes the scenario's views to the
-   outputs with non-temporal stores. Every value is the tensor path's, bit for bit: the box sums are
-   differences of integral images of integer-valued channels in double (exact), converted to float32
-   and divided by the same float32 divisors (tests/test_views.py checks this on random states). */
+   outputs with non-temporal stores; the scenarios are shared among threads. Every value is the
+   tensor path's, bit for bit: the box sums are differences of integral images of integer-valued
+   channels in double (exact), converted to float32 and divided by the same float32 divisors
+   (tests/test_views.py checks this on random states). */
 #include <math.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -63,42 +65,50 @@ static inline __attribute__((always_inline)) void windows(
     }
 }
 
-/* fine_walls [P, side, side] uint8 (padded rasters); coarse_walls [P, G + p + 1, p, mx] float; position_m
-   [N, K, 2] float; plan [N] int64 (each < P); covered (F_m), link [N, G G] float; steps [N] float; writes
-   view [N, K, 3, S, S] and coarse [N, K, 5, Sc, Sc] float. r: fine cells per zone. Returns 0, or 1 when
-   out of memory (nothing written). */
-int local_views(const uint8_t *fine_walls, const float *coarse_walls, const float *position_m, const int64_t *plan,
-                const float *covered, const float *link, const float *steps, int nb, int k, int num_plans, int side,
-                int s, int sc, int g, int p, int r, int mx, int num_uavs, float cell_m, float zone_m,
-                float *view, float *coarse) {
+/* what every worker reads: the inputs, the sizes and the tables made once per call */
+typedef struct {
+    const float *walls, *coarse_walls, *position_m, *covered, *link, *steps;
+    const int64_t *plan;
+    const int *zone_of, *x0, *x1;
+    int k, side, s, sc, g, p, mx, num_uavs;
+    float cell_m, zone_m;
+    float *view, *coarse;
+} shared_t;
+
+typedef struct {
+    const shared_t *sh;
+    int first, stop, failed;  /* scenarios first ... stop - 1 */
+} job_t;
+
+/* the views of scenarios job->first ... job->stop - 1, with the worker's own scratch memory */
+static void *scenarios(void *arg) {
+    job_t *job = arg;
+    const shared_t *sh = job->sh;
+    const int k = sh->k, side = sh->side, s = sh->s, sc = sh->sc, g = sh->g, p = sh->p, mx = sh->mx;
+    const float cell_m = sh->cell_m, zone_m = sh->zone_m;
+    const int *zone_of = sh->zone_of, *x0 = sh->x0, *x1 = sh->x1;
     const int h = s / 2, n = side - 2 * h, m = g * g, q_len = g + p - 1, big_h = (sc / 2) * p, gi = g + 1;
     const int m0 = (big_h - p / 2) / p, w_blocks = (big_h + g - 1 + p / 2) / p - m0 + 1, stored = p * w_blocks;
     const long plane = (long)side * side, cplane = (long)(q_len + 2) * p * mx;
     const long fine_len = (long)k * 3 * s * s, coarse_len = (long)k * 5 * sc * sc;
-    const int others = num_uavs - 1 > 1 ? num_uavs - 1 : 1;
+    const int others = sh->num_uavs - 1 > 1 ? sh->num_uavs - 1 : 1;
     const float inv_others = (float)(1.0 / others);
-    float *walls = malloc(sizeof(float) * plane * num_plans), *uavs = calloc(plane, sizeof(float));
-    float *uncovered = calloc(plane, sizeof(float)), *means = calloc(4 * cplane, sizeof(float));
-    float *box = malloc(sizeof(float) * stored);
+    float *uavs = calloc(plane, sizeof(float)), *uncovered = calloc(plane, sizeof(float));
+    float *means = calloc(4 * cplane, sizeof(float)), *box = malloc(sizeof(float) * stored);
     float *view_block = aligned_alloc(64, ((sizeof(float) * fine_len + 63) / 64) * 64);
     float *coarse_block = aligned_alloc(64, ((sizeof(float) * coarse_len + 63) / 64) * 64);
     double *integral = malloc(sizeof(double) * 4 * gi * gi), *strip = malloc(sizeof(double) * gi);
-    int *zone_of = malloc(sizeof(int) * n), *x0 = malloc(sizeof(int) * stored), *x1 = malloc(sizeof(int) * stored);
     int32_t *cl = malloc(sizeof(int32_t) * 2 * k), *zn = malloc(sizeof(int32_t) * 2 * k);
     char *crowded = malloc(k + 1);
-    int failed = !walls || !uavs || !uncovered || !means || !box || !view_block || !coarse_block || !integral || !strip
-                 || !zone_of || !x0 || !x1 || !cl || !zn || !crowded;
-    if (failed) goto done;
-    for (long i = 0; i < plane * num_plans; i++) walls[i] = (float)fine_walls[i];
-    for (int f = 0; f < n; f++) zone_of[f] = imin(f / r, g - 1);  /* fine cell f lies in zone min(f // r, G - 1) */
-    for (int ph = 0; ph < p; ph++)  /* stored column (ph, m0 + w): centre zone column u, zone columns x0 ... x1 - 1 */
-        for (int w = 0; w < w_blocks; w++) {
-            const int u = (m0 + w) * p + ph - big_h, i = ph * w_blocks + w;
-            x0[i] = imin(imax(u - p / 2, 0), g);
-            x1[i] = imax(imin(u + p / 2 + 1, g), x0[i]);
-        }
+    job->failed = !uavs || !uncovered || !means || !box || !view_block || !coarse_block || !integral || !strip
+                  || !cl || !zn || !crowded;
+    if (job->failed) goto done;
     float divisor[4] = {(float)others, 0.0f, (float)(p * p), (float)(2 * p * p)};
-    for (int b = 0; b < nb; b++) {
+    const float *covered = sh->covered, *link = sh->link, *position_m = sh->position_m, *steps = sh->steps;
+    const float *walls = sh->walls, *coarse_walls = sh->coarse_walls;
+    const int64_t *plan = sh->plan;
+    float *view = sh->view, *coarse = sh->coarse;
+    for (int b = job->first; b < job->stop; b++) {
         const float *cov = covered + (long)b * m, *lnk = link + (long)b * m, *pos = position_m + (long)b * k * 2;
         for (int u = 0; u < 2 * k; u++) {  /* fine cell (round half to even, as torch.round) and zone, clamped to
                                               the hall first (the same cells; NaN to 0, never converted) */
@@ -161,7 +171,52 @@ int local_views(const uint8_t *fine_walls, const float *coarse_walls, const floa
         for (int u = 0; u < k; u++) uavs[(long)(h + cl[2 * u + 1]) * side + h + cl[2 * u]] = 0.0f;
     }
 done:
-    free(walls); free(uavs); free(uncovered); free(means); free(box); free(view_block); free(coarse_block);
-    free(integral); free(strip); free(zone_of); free(x0); free(x1); free(cl); free(zn); free(crowded);
+    free(uavs); free(uncovered); free(means); free(box); free(view_block); free(coarse_block);
+    free(integral); free(strip); free(cl); free(zn); free(crowded);
+    return NULL;
+}
+
+/* fine_walls [P, side, side] uint8 (padded rasters); coarse_walls [P, G + p + 1, p, mx] float; position_m
+   [N, K, 2] float; plan [N] int64 (each < P); covered (F_m), link [N, G G] float; steps [N] float; writes
+   view [N, K, 3, S, S] and coarse [N, K, 5, Sc, Sc] float. r: fine cells per zone; the scenarios are
+   shared among `threads` threads. Returns 0, or 1 when out of memory. */
+int local_views(const uint8_t *fine_walls, const float *coarse_walls, const float *position_m, const int64_t *plan,
+                const float *covered, const float *link, const float *steps, int nb, int k, int num_plans, int side,
+                int s, int sc, int g, int p, int r, int mx, int num_uavs, int threads, float cell_m, float zone_m,
+                float *view, float *coarse) {
+    const int h = s / 2, n = side - 2 * h, big_h = (sc / 2) * p;
+    const int m0 = (big_h - p / 2) / p, w_blocks = (big_h + g - 1 + p / 2) / p - m0 + 1, stored = p * w_blocks;
+    const long plane = (long)side * side;
+    threads = imax(1, imin(threads, nb));
+    float *walls = malloc(sizeof(float) * plane * num_plans);
+    int *zone_of = malloc(sizeof(int) * n), *x0 = malloc(sizeof(int) * stored), *x1 = malloc(sizeof(int) * stored);
+    job_t *jobs = malloc(sizeof(job_t) * threads);
+    pthread_t *ids = malloc(sizeof(pthread_t) * threads);
+    char *started = calloc(threads, 1);
+    int failed = !walls || !zone_of || !x0 || !x1 || !jobs || !ids || !started;
+    if (!failed) {
+        for (long i = 0; i < plane * num_plans; i++) walls[i] = (float)fine_walls[i];
+        for (int f = 0; f < n; f++) zone_of[f] = imin(f / r, g - 1);  /* fine cell f lies in zone min(f // r, G - 1) */
+        for (int ph = 0; ph < p; ph++)  /* stored column (ph, m0 + w): centre zone column u, zone columns x0 ... x1 - 1 */
+            for (int w = 0; w < w_blocks; w++) {
+                const int u = (m0 + w) * p + ph - big_h, i = ph * w_blocks + w;
+                x0[i] = imin(imax(u - p / 2, 0), g);
+                x1[i] = imax(imin(u + p / 2 + 1, g), x0[i]);
+            }
+        const shared_t sh = {walls, coarse_walls, position_m, covered, link, steps, plan, zone_of, x0, x1,
+                             k, side, s, sc, g, p, mx, num_uavs, cell_m, zone_m, view, coarse};
+        for (int t = 0; t < threads; t++) {
+            jobs[t] = (job_t){&sh, (int)((long)nb * t / threads), (int)((long)nb * (t + 1) / threads), 0};
+            if (t > 0) started[t] = pthread_create(&ids[t], NULL, scenarios, &jobs[t]) == 0;
+        }
+        scenarios(&jobs[0]);
+        for (int t = 1; t < threads; t++) {
+            if (started[t]) pthread_join(ids[t], NULL);
+            else scenarios(&jobs[t]);  /* no thread: this one does it */
+            failed |= jobs[t].failed;
+        }
+        failed |= jobs[0].failed;
+    }
+    free(walls); free(zone_of); free(x0); free(x1); free(jobs); free(ids); free(started);
     return failed;
 }
