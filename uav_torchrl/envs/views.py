@@ -147,13 +147,22 @@ def _output(kept: list, shape: tuple[int, ...], dtype: torch.dtype, dev: torch.d
 MAX_CACHED_GRIDS = 4  # per ViewTables: distinct (scenarios, dtype, device, thread) keys kept
 
 
-def _kept(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[list, list]:
-    """The storages of the earlier fine and coarse views of the kernel path (see _output), per (nb, dtype,
-    device, thread)."""
-    key = ("outputs", nb, dtype, str(dev), threading.get_ident())
-    if key not in t.grids and len(t.grids) >= MAX_CACHED_GRIDS:
-        t.grids.pop(next(iter(t.grids)))
-    return t.grids.setdefault(key, ([], []))
+def _cached(t: ViewTables, key: tuple, make):
+    """t.grids[key], made by make() on first use; the oldest entry goes once MAX_CACHED_GRIDS are kept."""
+    entry = t.grids.get(key)
+    if entry is None:
+        if len(t.grids) >= MAX_CACHED_GRIDS:
+            t.grids.pop(next(iter(t.grids)))
+        entry = t.grids[key] = make()
+    return entry
+
+
+def _kernel_state(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[tuple[list, list], torch.Tensor]:
+    """What the kernel path keeps per (nb, dtype, device, thread): the storages of its earlier fine and
+    coarse views (see _output), and the plans' padded wall rasters as float32 [P, N + 2h, N + 2h]."""
+    side = t.fine_cells + 2 * (t.view_size // 2)
+    return _cached(t, ("kernel", nb, dtype, str(dev), threading.get_ident()),
+                   lambda: (([], []), t.fine_walls.reshape(-1, side, side).to(dtype).contiguous()))
 
 
 def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tuple[torch.Tensor, torch.Tensor, tuple[list, list]]:
@@ -166,19 +175,16 @@ def _grids(t: ViewTables, nb: int, dtype: torch.dtype, dev: torch.device) -> tup
     planes (and clears the UAV cells it set), so the rest stays as made: the walls and zeros are never
     copied or filled again.
     """
-    key = (nb, dtype, str(dev), threading.get_ident())
-    grids = t.grids.get(key)
-    if grids is None:
-        if len(t.grids) >= MAX_CACHED_GRIDS:
-            t.grids.pop(next(iter(t.grids)))
+    def make():
         pool = t.fine_walls.shape[0]
         side = t.fine_cells + 2 * (t.view_size // 2)
         with torch.inference_mode(False):  # written in place by every later call, in inference mode or not
             fine_walls = t.fine_walls.reshape(pool, side, side).to(dtype)
             fine = torch.cat([fine_walls, fine_walls.new_zeros(2 * nb, *fine_walls.shape[1:])])
             coarse = torch.cat([t.coarse_walls.to(dtype), t.coarse_walls.new_zeros(4 * nb, *t.coarse_walls.shape[1:]).to(dtype)])
-            grids = t.grids[key] = (fine.to(dev), coarse.to(dev), ([], []))
-    return grids
+            return fine.to(dev), coarse.to(dev), ([], [])
+
+    return _cached(t, (nb, dtype, str(dev), threading.get_ident()), make)
 
 
 def local_views(
@@ -210,9 +216,9 @@ def local_views(
                          f"{int(plan_index.min())} ... {int(plan_index.max())}")
     lib = views_c.library() if dev.type == "cpu" and dtype == torch.float32 else None
     if lib is not None:  # the CPU kernel (views_c): the same values, about half the time
-        kept = _kept(t, nb, dtype, dev)
+        kept, walls = _kernel_state(t, nb, dtype, dev)
         view, coarse = _output(kept[0], (nb, k, 3, s, s), dtype, dev), _output(kept[1], (nb, k, 5, sc, sc), dtype, dev)
-        views_c.fill_views(lib, t, position_m, covered_count, steps, link_map, plan_index, view, coarse)
+        views_c.fill_views(lib, t, walls, position_m, covered_count, steps, link_map, plan_index, view, coarse)
         return view, coarse
     n = t.fine_cells
     width = height = n + 2 * h

@@ -60,21 +60,22 @@ def _build_and_load() -> ctypes.CDLL | None:
                       stacklevel=3)
         return None
     lib.local_views.restype = ctypes.c_int
-    lib.local_views.argtypes = [ctypes.c_void_p] * 7 + [ctypes.c_int] * 12 + [ctypes.c_float] * 2 + [ctypes.c_void_p] * 2
+    lib.local_views.argtypes = [ctypes.c_void_p] * 7 + [ctypes.c_int] * 11 + [ctypes.c_float] * 2 + [ctypes.c_void_p] * 2
     return lib
 
 
-def fill_views(lib: ctypes.CDLL, tables, position_m, covered_count, steps, link_map, plan_index, view, coarse) -> None:
+def fill_views(lib: ctypes.CDLL, tables, walls, position_m, covered_count, steps, link_map, plan_index, view, coarse) -> None:
     """Writes view [N, K, 3, S, S] and coarse [N, K, 5, Sc, Sc] (contiguous float32, CPU) from the compact
-    state, as views.local_views's tensor path does (same arguments), on torch's number of threads."""
+    state, as views.local_views's tensor path does (same arguments; walls: the tables' padded wall
+    rasters as float32 [P, N + 2h, N + 2h], kept by the caller), on torch's number of threads."""
     t = tables
     nb, k = position_m.shape[:2]
     plan = plan_index.reshape(nb).long().contiguous()  # each in [0, P): checked by local_views
-    args = [x.contiguous() for x in (t.fine_walls, t.coarse_walls, position_m.float(), plan, covered_count.float(),
+    args = [x.contiguous() for x in (walls, t.coarse_walls, position_m.float(), plan, covered_count.float(),
                                      link_map.float(), steps.reshape(nb).float())]
     side = t.fine_cells + 2 * (t.view_size // 2)
     failed = lib.local_views(
-        *(x.data_ptr() for x in args), nb, k, t.fine_walls.shape[0], side, t.view_size, t.coarse_size, t.grid_size,
+        *(x.data_ptr() for x in args), nb, k, side, t.view_size, t.coarse_size, t.grid_size,
         t.pool, (t.fine_cells - 1) // t.grid_size, t.coarse_walls.shape[-1], t.num_uavs, torch.get_num_threads(),
         t.cell_m, t.zone_m,
         view.data_ptr(), coarse.data_ptr())

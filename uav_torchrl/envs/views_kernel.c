@@ -176,26 +176,23 @@ done:
     return NULL;
 }
 
-/* fine_walls [P, side, side] uint8 (padded rasters); coarse_walls [P, G + p + 1, p, mx] float; position_m
+/* walls [P, side, side] float (padded rasters, 0 / 1); coarse_walls [P, G + p + 1, p, mx] float; position_m
    [N, K, 2] float; plan [N] int64 (each < P); covered (F_m), link [N, G G] float; steps [N] float; writes
    view [N, K, 3, S, S] and coarse [N, K, 5, Sc, Sc] float. r: fine cells per zone; the scenarios are
    shared among `threads` threads. Returns 0, or 1 when out of memory. */
-int local_views(const uint8_t *fine_walls, const float *coarse_walls, const float *position_m, const int64_t *plan,
-                const float *covered, const float *link, const float *steps, int nb, int k, int num_plans, int side,
+int local_views(const float *walls, const float *coarse_walls, const float *position_m, const int64_t *plan,
+                const float *covered, const float *link, const float *steps, int nb, int k, int side,
                 int s, int sc, int g, int p, int r, int mx, int num_uavs, int threads, float cell_m, float zone_m,
                 float *view, float *coarse) {
     const int h = s / 2, n = side - 2 * h, big_h = (sc / 2) * p;
     const int m0 = (big_h - p / 2) / p, w_blocks = (big_h + g - 1 + p / 2) / p - m0 + 1, stored = p * w_blocks;
-    const long plane = (long)side * side;
     threads = imax(1, imin(threads, nb));
-    float *walls = malloc(sizeof(float) * plane * num_plans);
     int *zone_of = malloc(sizeof(int) * n), *x0 = malloc(sizeof(int) * stored), *x1 = malloc(sizeof(int) * stored);
     job_t *jobs = malloc(sizeof(job_t) * threads);
     pthread_t *ids = malloc(sizeof(pthread_t) * threads);
     char *started = calloc(threads, 1);
-    int failed = !walls || !zone_of || !x0 || !x1 || !jobs || !ids || !started;
+    int failed = !zone_of || !x0 || !x1 || !jobs || !ids || !started;
     if (!failed) {
-        for (long i = 0; i < plane * num_plans; i++) walls[i] = (float)fine_walls[i];
         for (int f = 0; f < n; f++) zone_of[f] = imin(f / r, g - 1);  /* fine cell f lies in zone min(f // r, G - 1) */
         for (int ph = 0; ph < p; ph++)  /* stored column (ph, m0 + w): centre zone column u, zone columns x0 ... x1 - 1 */
             for (int w = 0; w < w_blocks; w++) {
@@ -217,6 +214,6 @@ int local_views(const uint8_t *fine_walls, const float *coarse_walls, const floa
         }
         failed |= jobs[0].failed;
     }
-    free(walls); free(zone_of); free(x0); free(x1); free(jobs); free(ids); free(started);
+    free(zone_of); free(x0); free(x1); free(jobs); free(ids); free(started);
     return failed;
 }
