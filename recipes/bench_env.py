@@ -61,6 +61,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--floorplan", default="paper_hall")
     p.add_argument("--no-numpy-all-zones", action="store_true", help="skip the numpy variant with LoS against every zone")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rng", choices=["batch", "scenario"], default="batch", help="the env's random draws: one generator, or per-scenario streams (fork)")
     p.add_argument("--variants-batch-size", type=int, default=256, help="B for the mask / view cost rows (0: skip)")
     p.add_argument("--variants-steps", type=int, default=8, help="timed steps per repeat of the mask / view rows")
     p.add_argument("--variants-repeats", type=int, default=7, help="repeats of the mask / view rows")
@@ -423,7 +424,7 @@ def main() -> None:
         tasks[("numpy", name)] = NumpyTask(config, all_zones)
     for device in devices:
         for b in ARGS.batch_sizes:
-            env = UAVNavigationEnv(config, num_envs=b, device=device, seed=ARGS.seed)
+            env = UAVNavigationEnv(config, num_envs=b, device=device, seed=ARGS.seed, rng=ARGS.rng)
             for kind in ("env_step", "simulate_step"):
                 tasks[(device, b, kind)] = TorchTask(env, kind, steps_for[b])
     times: dict[tuple, list[float]] = {key: [] for key in tasks}

@@ -143,6 +143,11 @@ class TeamTracker:
         fresh = torch.rand(self.rank.shape, generator=self.generator, device=self.rank.device)
         self.rank = torch.where(mask[:, None], fresh, self.rank)  # one decoding order per episode
 
+    def copy_from(self, source: "TeamTracker", index: torch.Tensor) -> None:
+        """Take over the records of ``source``'s scenarios ``index`` [B] long (one per scenario here)."""
+        for name in ("rank", "covered_count", "covered_now", "steps", "goal"):
+            setattr(self, name, getattr(source, name)[index].clone())
+
     def observe(self, position_m: torch.Tensor, sinr_db: torch.Tensor, plan_index: torch.Tensor | None) -> torch.Tensor:
         """Count one slot: positions [B, K, 2] and SINRs [B, K] dB after the slot's move. Returns each
         UAV's marginal contribution [B, K]: the share of the zones that it alone covers in this slot."""
@@ -325,6 +330,17 @@ class GoalActions(Transform):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         raise RuntimeError("GoalActions flies several slots per decision: use it inside a TransformedEnv")
+
+    def fork(self, target: "GoalActions", index: torch.Tensor) -> TensorDictBase:
+        """Copy scenarios ``index`` [N] long of this decision env into the N scenarios of ``target``'s
+        (same config and settings; base envs with rng="scenario", ``UAVNavigationEnv.fork``): the env's
+        state and the tracker's records. Returns target's observation of the current decision."""
+        if target.decision_every != self.decision_every or target.grid.num_cells != self.grid.num_cells:
+            raise ValueError("fork: the target's GoalActions must have the same decision_every and cell_stride")
+        index = torch.as_tensor(index, dtype=torch.long, device=self.tracker.steps.device).reshape(-1)
+        td = self.parent.base_env.fork(target.parent.base_env, index)
+        target.tracker.copy_from(self.tracker, index)
+        return target._write_observation(td)
 
 
 class GoalPolicy(TensorDictModuleBase):

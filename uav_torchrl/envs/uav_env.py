@@ -18,6 +18,7 @@ from torchrl.envs import EnvBase
 from uav_torchrl import physics
 from uav_torchrl.envs import ec3
 from uav_torchrl.envs.config import HISTORY_SLOTS, UAVEnvConfig
+from uav_torchrl.envs.streams import ScenarioStreams, scenario_keys
 from uav_torchrl.envs.views import COARSE_CHANNELS, FINE_CHANNELS, local_views, scale_sinr, update_link_map, view_tables
 from uav_torchrl.world.floorplan import point_segment_distance_m
 from uav_torchrl.world.generate import GENERATED, PlanPool, plan_pool
@@ -73,8 +74,11 @@ def scale_rss(rss_dbm: torch.Tensor) -> torch.Tensor:
 class UAVNavigationEnv(EnvBase):
     """K UAVs served by massive-MIMO base stations in a walled hall, B scenarios at once.
 
-    ``UAVNavigationEnv(config=None, *, num_envs=1, device="cpu", seed=None, **overrides)``: the
-    config defaults to ``UAVEnvConfig.paper()``; keyword overrides replace its fields.
+    ``UAVNavigationEnv(config=None, *, num_envs=1, device="cpu", seed=None, rng="batch", **overrides)``:
+    the config defaults to ``UAVEnvConfig.paper()``; keyword overrides replace its fields.
+    rng="batch" draws all randomness (start jitter, plans, fading) from one generator for the whole
+    batch; rng="scenario" gives every scenario its own counter-based stream (``envs.streams``), so
+    ``fork`` can copy a scenario, fading included, into another env.
     Action: ``("agents", "action")`` long [B, K] in [0, num_actions). Every key: docs/environment.md.
     """
 
@@ -87,15 +91,20 @@ class UAVNavigationEnv(EnvBase):
         num_envs: int = 1,
         device: torch.device | str = "cpu",
         seed: int | None = None,
+        rng: str = "batch",
         **overrides: Any,
     ) -> None:
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r}: must be an integer >= 1")
+        if rng not in ("batch", "scenario"):
+            raise ValueError(f"rng={rng!r}: must be 'batch' (one generator) or 'scenario' (per-scenario streams)")
         config = (config or UAVEnvConfig.paper()).replace(**overrides)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.config = config
         self.num_envs = num_envs
         self._generator = torch.Generator(device=self.device)
+        self.rng = rng
+        self._streams: ScenarioStreams | None = None  # rng="scenario": set by set_seed
         c, dev = config, self.device
 
         # Walls: [W, 4] for a fixed plan. For floorplan="generated" a pool of plans is built once from
@@ -213,6 +222,43 @@ class UAVNavigationEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         if seed is not None:
             self._generator.manual_seed(int(seed) % 2**63)
+            if self.rng == "scenario":
+                self._streams = ScenarioStreams(scenario_keys(int(seed), self.num_envs, self.device))
+
+    def _uniform(self, shape) -> torch.Tensor:
+        """U(0, 1) [B, ...] from the env's generator or, with rng="scenario", each scenario's stream."""
+        if self._streams is not None:
+            return self._streams.uniform(shape)
+        return torch.rand(shape, generator=self._generator, device=self.device)
+
+    def fork(self, target: "UAVNavigationEnv", index: torch.Tensor) -> TensorDictBase:
+        """Copy the full state of scenarios ``index`` [N] long into the N = target.num_envs scenarios of
+        ``target`` (same config, both rng="scenario"): positions, distance, time, coverage counters,
+        energy, link map, plan, the last slot's outputs and each scenario's random stream. Stepped with
+        the same actions, target scenario j then repeats scenario index[j]: bitwise where the CPU's
+        vectorised kernels treat a scenario alike in both batches (K = 16, 24, 32, 48 checked), to about
+        1e-6 dB in the SINRs otherwise (K = 6, 8). Returns target's current observation."""
+        if not isinstance(target, UAVNavigationEnv) or target.config != self.config:
+            raise ValueError("fork: the target must be a UAVNavigationEnv of the same config")
+        if self.rng != "scenario" or target.rng != "scenario":
+            raise ValueError(f"fork: both envs need rng='scenario' (per-scenario streams); they have "
+                             f"{self.rng!r} and {target.rng!r}")
+        if not self._state:
+            raise ValueError("fork: reset the source env first")
+        index = torch.as_tensor(index, dtype=torch.long, device=self.device).reshape(-1)
+        if index.numel() != target.num_envs or bool(((index < 0) | (index >= self.num_envs)).any()):
+            raise ValueError(f"fork: index must hold target.num_envs={target.num_envs} scenarios of 0..{self.num_envs - 1}, "
+                             f"got {index.numel()} values in [{int(index.min())}, {int(index.max())}]")
+        if self.generated:
+            same = target.pool is self.pool or (target.pool.walls_m.shape == self.pool.walls_m.shape and torch.equal(
+                target.pool.walls_m.nan_to_num(-1.0), self.pool.walls_m.nan_to_num(-1.0)))  # NaN-padded walls
+            if not same:
+                raise ValueError("fork: the target's pool of generated plans differs (build both with one plan_pool_seed)")
+            target._set_plans(self.plan_index[index].clone())
+        target._state = {k: v[index].clone() for k, v in self._state.items()}
+        target._obs = {k: v[index].clone() for k, v in self._obs.items()}
+        target._streams = self._streams.select(index)
+        return target._pack({k: v.clone() for k, v in target._obs.items()})
 
     def set_plan_pool(self, pool: PlanPool) -> None:
         """Replace the pool of a floorplan="generated" env (e.g. held-out or hand-drawn halls from
@@ -266,8 +312,9 @@ class UAVNavigationEnv(EnvBase):
         self.wall_map = self.pool.wall_map[plan_index]
 
     # ---------------------------------------------------------------- physics
-    def links(self, position_m: torch.Tensor) -> dict[str, torch.Tensor]:
-        """One slot of the radio physics at positions [B, K, 2]: fresh fading, association, precoding.
+    def links(self, position_m: torch.Tensor, streams: ScenarioStreams | None = None) -> dict[str, torch.Tensor]:
+        """One slot of the radio physics at positions [B, K, 2]: fresh fading (from the env's generator,
+        or from ``streams`` when given), association, precoding.
 
         Returns received_w [B, K, K] (R[k, j] = p_j |h_{b(j),k}^H w_j|^2), sinr [B, K], rss_dbm [B, K].
         """
@@ -279,7 +326,8 @@ class UAVNavigationEnv(EnvBase):
         serving = physics.association(gain)
         power_w = physics.power_allocation_w(serving, c.tx_power_w)
         coef, path_angle = physics.rician_paths(
-            gain, angle_rad, c.rician_k_db, c.num_subpaths, math.radians(c.angular_spread_deg), self._generator
+            gain, angle_rad, c.rician_k_db, c.num_subpaths, math.radians(c.angular_spread_deg),
+            self._generator if streams is None else streams,
         )
         alpha = self.noise_w / power_w if c.beamformer == "rzf" else torch.zeros_like(power_w)  # [B, K]
         phasor = physics.path_phasors(path_angle)
@@ -301,10 +349,14 @@ class UAVNavigationEnv(EnvBase):
         sinr, signal_w, _ = physics.sinr(received_w, self.noise_w)
         return {"received_w": received_w, "sinr": sinr, "rss_dbm": physics.w_to_dbm(signal_w)}
 
+    def _links(self, position_m: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``links`` of the env's own slots: fading from the scenarios' streams (rng="scenario") or the generator."""
+        return self.links(position_m) if self._streams is None else self.links(position_m, self._streams)
+
     def _start_positions(self) -> torch.Tensor:
         """[B, K, 2]: above the home BS, jittered up to start_jitter_m into the hall, or uniform."""
         c, B, K = self.config, self.num_envs, self.config.num_uavs
-        u = torch.rand((B, K, 2), generator=self._generator, device=self.device)
+        u = self._uniform((B, K, 2))
         if c.start == "random":
             return self._random_clear_positions(u)
         radius = c.start_jitter_m * torch.sqrt(u[..., 0])
@@ -361,7 +413,7 @@ class UAVNavigationEnv(EnvBase):
             return position
         for _ in range(16):
             near = (point_segment_distance_m(position, self.walls_m) < clearance_m).any(-1)
-            fresh = torch.rand(position.shape, generator=self._generator, device=self.device) * self.config.area_m
+            fresh = self._uniform(position.shape) * self.config.area_m
             position = torch.where(near[..., None], fresh, position)
         return position
 
@@ -455,7 +507,10 @@ class UAVNavigationEnv(EnvBase):
         if plan_index is not None and not self.generated:
             raise ValueError(f"'plan_index' given to reset, but floorplan={c.floorplan!r} is fixed (only 'generated' has plans)")
         if self.generated:  # the reset scenarios draw their plans (before their start positions)
-            drawn = torch.randint(0, self.pool.size, (B,), generator=self._generator, device=dev)
+            if self._streams is None:
+                drawn = torch.randint(0, self.pool.size, (B,), generator=self._generator, device=dev)
+            else:
+                drawn = (self._streams.uniform((B,)) * self.pool.size).long().clamp_max(self.pool.size - 1)
             if plan_index is not None:
                 drawn = self._checked_plans(plan_index, mask)
             self._set_plans(drawn if mask is None or not self._obs else torch.where(mask, drawn, self.plan_index))
@@ -465,7 +520,7 @@ class UAVNavigationEnv(EnvBase):
             position_m = self._checked_start(position_m, mask)
             if mask is not None and self._state:  # the scenarios not reset keep their UAVs (ignore the request)
                 position_m = torch.where(mask.reshape(B, 1, 1), position_m, self._state["position_m"])
-        link = self.links(position_m)
+        link = self._links(position_m)
         fresh = {
             "position_m": position_m,
             "distance_m": torch.zeros(B, K, device=dev),
@@ -490,7 +545,7 @@ class UAVNavigationEnv(EnvBase):
         """Bare-tensor step (the physics kernels without TorchRL): action [B, K] long -> flat dict."""
         c, s = self.config, self._state
         position_m, crashed, flown_m = self._move(s["position_m"], action)
-        link = self.links(position_m)
+        link = self._links(position_m)
         link_ok = link["sinr"] >= self.sinr_threshold
         covered, share = covered_zones(
             position_m, link_ok, self.coverage, c.reward in ("coverage", "marginal"), self.plan_index,

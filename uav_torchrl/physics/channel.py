@@ -69,6 +69,21 @@ def ula_steering(angle_rad: torch.Tensor, num_antennas: int, spacing_wl: float =
     return torch.polar(torch.full_like(phase, num_antennas**-0.5), phase)
 
 
+def _uniform(shape, generator, device, dtype) -> torch.Tensor:
+    """torch.rand from a Generator, or the draw of an object with ``uniform(shape, dtype)``
+    (``envs.streams.ScenarioStreams``: per-scenario streams)."""
+    if hasattr(generator, "uniform"):
+        return generator.uniform(shape, dtype)
+    return torch.rand(shape, generator=generator, device=device, dtype=dtype)
+
+
+def _normal(shape, generator, device, dtype) -> torch.Tensor:
+    """torch.randn from a Generator, or the draw of an object with ``normal(shape, dtype)``."""
+    if hasattr(generator, "normal"):
+        return generator.normal(shape, dtype)
+    return torch.randn(shape, generator=generator, device=device, dtype=dtype)
+
+
 def rician_paths(
     gain: torch.Tensor,
     angle_rad: torch.Tensor,
@@ -86,13 +101,13 @@ def rician_paths(
     """
     kappa = 10.0 ** (rician_k_db / 10.0)
     shape, dev, dt = gain.shape, gain.device, gain.dtype
-    psi = (torch.rand(shape, generator=generator, device=dev, dtype=dt) * 2.0 - 1.0) * math.pi
+    psi = (_uniform(shape, generator, dev, dt) * 2.0 - 1.0) * math.pi
     los = torch.polar(torch.sqrt(gain * (kappa / (kappa + 1.0))), psi)
-    g = torch.randn((*shape, num_subpaths, 2), generator=generator, device=dev, dtype=dt)
+    g = _normal((*shape, num_subpaths, 2), generator, dev, dt)
     scatter_scale = torch.sqrt(gain * (0.5 / ((kappa + 1.0) * num_subpaths)))[..., None]
     scattered = torch.view_as_complex(g) * scatter_scale  # (g[..., 0], g[..., 1]) as (re, im), no copy
     # Laplacian(0, b) has standard deviation sqrt(2) b: an exponential of scale b with a random sign.
-    u = torch.rand((*shape, num_subpaths, 2), generator=generator, device=dev, dtype=dt)
+    u = _uniform((*shape, num_subpaths, 2), generator, dev, dt)
     laplace = -torch.log1p(-u[..., 0]) * torch.where(u[..., 1] < 0.5, -1.0, 1.0)
     sub_angle = angle_rad[..., None] + laplace * (angular_spread_rad / math.sqrt(2.0))
     coef = torch.cat([los[..., None], scattered], dim=-1)
