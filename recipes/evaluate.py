@@ -110,7 +110,12 @@ def make_policy(name: str, env: UAVNavigationEnv, cfg: DictConfig):
     if name == "dqn":
         from uav_torchrl.training import load_policy
 
-        return load_policy(cfg.checkpoints.dqn, env)
+        try:  # a team navigator's options: search over M candidates per decision, fresh weights
+            return load_policy(cfg.checkpoints.dqn, env, search=int(cfg.get("search", 1)),
+                               weights=str(cfg.get("weights", "trained")),
+                               search_options=OmegaConf.to_container(cfg.get("search_options") or {}, resolve=True))
+        except ValueError as exc:
+            fail("checkpoints.dqn", cfg.checkpoints.dqn, str(exc))
     return make_baseline(name, env, **OmegaConf.to_container(cfg.baseline_options, resolve=True).get(name, {}))
 
 

@@ -367,6 +367,11 @@ class GoalPolicy(TensorDictModuleBase):
     def set_seed(self, seed: int) -> None:
         self._rng.manual_seed(int(seed))
 
+    def choose(self, sub: TensorDictBase, td: TensorDictBase) -> torch.Tensor:
+        """The joint goals [B, K] long for the team observation ``sub`` (``td``: the env's slot); a
+        subclass may search here (``uav_torchrl.search.SearchPolicy``)."""
+        return self.goal_policy(sub).get(GOAL_KEY).long()
+
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         pos = td.get(POSITION_KEY)
         b, k = pos.shape[:2]
@@ -387,6 +392,6 @@ class GoalPolicy(TensorDictModuleBase):
             sub = td.select(POSITION_KEY, *(["plan_index"] if plan is not None else [])).clone(False)
             for name, value in obs.items():
                 sub.set(_key(name), value)
-            goal = self.goal_policy(sub).get(GOAL_KEY).long()
+            goal = self.choose(sub, td)
             self.tracker.goal = torch.where(decide[:, None], goal, self.tracker.goal)
         return td.set(ACTION_KEY, goal_moves(pos, self.tracker.goal, self.grid, self.grid.graph.for_plans(plan)))

@@ -76,7 +76,8 @@ def check_compatible(ckpt_env: dict[str, Any], config: UAVEnvConfig, path: str, 
         raise ValueError(f"checkpoint {path!r} was trained on an incompatible env config ({'; '.join(diff)})")
 
 
-def load_policy(checkpoint_path: str, env) -> TensorDictModule:
+def load_policy(checkpoint_path: str, env, *, search: int = 1, weights: str = "trained",
+                search_options: dict | None = None) -> TensorDictModule:
     """The greedy Q-policy of a training checkpoint, for ``env`` (a UAVNavigationEnv).
 
     The returned module reads the env's TensorDict and writes ("agents", "action") (plus
@@ -84,7 +85,9 @@ def load_policy(checkpoint_path: str, env) -> TensorDictModule:
     checkpoint whose env config has another number of UAVs, actions or observation mode raises
     a one-line ValueError. A navigator checkpoint (model=navigator) loads into an env with any
     num_uavs and floorplan whose views have the shapes it was trained on. A team navigator
-    checkpoint (model=team) returns a ``GoalPolicy`` that writes moves on any discrete-action env.
+    checkpoint (model=team) returns a ``GoalPolicy`` that writes moves on any discrete-action env;
+    for it, ``weights="fresh"`` gives the same network with its initial weights and ``search=M``
+    (M > 1) per-decision search over M candidates (``uav_torchrl.search``, options in search_options).
     """
     from uav_torchrl.training.builders import make_actor, make_qnet, model_name, navigator_shapes
 
@@ -95,7 +98,9 @@ def load_policy(checkpoint_path: str, env) -> TensorDictModule:
     if model_cfg["name"] == "team":  # goals turned into moves inside: any K, floor plan and observation mode
         from uav_torchrl.training.ppo import load_team_policy
 
-        return load_team_policy(ckpt, base, checkpoint_path)
+        return load_team_policy(ckpt, base, checkpoint_path, search=search, weights=weights, search_options=search_options)
+    if search != 1 or weights != "trained" or search_options:
+        raise ValueError(f"checkpoint {checkpoint_path!r}: search and weights='fresh' are options of team navigator checkpoints only")
     if model_name(model_cfg) == "navigator":
         # the shared per-UAV network: any num_uavs, any floor plan; the inputs' shapes must agree
         check_compatible(ckpt["env_config"], config, checkpoint_path, NAVIGATOR_FIELDS)

@@ -79,20 +79,56 @@ def make_team_actor(settings: dict, log_prob: bool = True) -> ProbabilisticActor
     )
 
 
-def load_team_policy(ckpt: dict, env, path: str = "checkpoint") -> GoalPolicy:
+WEIGHTS = ("trained", "fresh")
+
+
+def init_seed(ckpt: dict) -> int:
+    """The seed the checkpoint's network was initialised from: model_cfg["init_seed"] where recorded,
+    else the run's seed (cfg.seed: train_team seeds torch with it and builds the actor before any
+    other draw from torch's global generator)."""
+    seed = ckpt["model_cfg"].get("init_seed", (ckpt.get("cfg") or {}).get("seed"))
+    if seed is None:
+        raise ValueError("weights='fresh': the checkpoint records neither model_cfg.init_seed nor cfg.seed")
+    return int(seed)
+
+
+def fresh_team_actor(settings: dict, seed: int, log_prob: bool = True) -> ProbabilisticActor:
+    """make_team_actor with the weights that torch.manual_seed(seed) gives (torch's global random
+    state is left as it was)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        return make_team_actor(settings, log_prob)
+
+
+def load_team_policy(ckpt: dict, env, path: str = "checkpoint", *, search: int = 1, weights: str = "trained",
+                     search_options: dict | None = None) -> GoalPolicy:
     """The greedy team navigator of a checkpoint as a move policy of ``env`` (any K, floor plan and
-    observation mode; action_mode must be discrete), in eval mode with gradients off."""
+    observation mode; action_mode must be discrete), in eval mode with gradients off.
+
+    weights="fresh": the same network with the weights it was initialised with (``init_seed``), so
+    the learning can be measured against its own decoder. search=M > 1: per-decision search over M
+    candidates (``uav_torchrl.search.SearchPolicy``; search_options: temperature, continuation, horizon)."""
     if env.config.action_mode != "discrete":
         raise ValueError(f"checkpoint {path!r} is a team navigator: it flies discrete moves; "
                          f"the env has action_mode={env.config.action_mode!r}")
+    if weights not in WEIGHTS:
+        raise ValueError(f"weights={weights!r}: must be one of {WEIGHTS}")
     settings = team_settings(ckpt["model_cfg"])
-    actor = make_team_actor(settings, log_prob=False)  # acting only
-    try:
-        actor.load_state_dict(ckpt["model"])
-    except RuntimeError as exc:
-        first = str(exc).strip().splitlines()[-1].strip()
-        raise ValueError(f"checkpoint {path!r}: its weights do not fit this version's team network ({first})") from None
+    if weights == "fresh":
+        actor = fresh_team_actor(settings, init_seed(ckpt), log_prob=False)
+    else:
+        actor = make_team_actor(settings, log_prob=False)  # acting only
+        try:
+            actor.load_state_dict(ckpt["model"])
+        except RuntimeError as exc:
+            first = str(exc).strip().splitlines()[-1].strip()
+            raise ValueError(f"checkpoint {path!r}: its weights do not fit this version's team network ({first})") from None
     actor.eval().requires_grad_(False)
+    if search != 1 or search_options:
+        from uav_torchrl.search import SearchPolicy
+
+        return SearchPolicy(actor.to(env.device), env, settings["decision_every"], settings["cell_stride"],
+                            num_candidates=search, **(search_options or {}))
     return GoalPolicy(actor.to(env.device), env, settings["decision_every"], settings["cell_stride"])
 
 

@@ -1,0 +1,177 @@
+"""Per-decision search with the simulator: the team navigator's candidates scored by rollouts.
+
+At every decision of an episode, for each scenario, M candidate joint goals: the greedy decoding and
+M - 1 draws from the decoder at ``temperature`` (each UAV in turn samples its conditional logits /
+temperature; 0.1 = the logits x 10). Each candidate is flown in a copy of the scenario to the
+episode's end, the team deciding greedily again every ``decision_every`` slots
+(``continuation="greedy"``) or keeping the candidate's goals (``"hold"``); with ``horizon=h`` a
+rollout stops after h decisions and the coverage rate of its last decision is held to the end (a
+value of the plan). All candidates of all scenarios run in one batched env of B x M scenarios. The
+candidate with the highest final coverage score is played. M = 1 is the network alone.
+
+The copies are built from what the policy sees (positions, distance, time, coverage counts, plan),
+not from the real env: rollouts do not peek at the scenario's future fading. Each real scenario's
+candidates share one fresh random stream (``rng="scenario"``): they are compared on the same draws.
+``best_of`` scores candidates of the same kind from an env's exact state instead (``fork``), for
+training on the env's own scenarios (``algorithms/self_improve.py``).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+
+from uav_torchrl.envs import UAVNavigationEnv
+from uav_torchrl.envs.goals import GOAL_KEY, GoalPolicy, TeamTracker, _key, goal_moves, team_observation
+from uav_torchrl.envs.streams import ScenarioStreams, mix64
+
+CONTINUATIONS = ("greedy", "hold")
+
+
+def check_search(num_candidates, temperature, continuation, horizon) -> None:
+    """One-line ValueErrors for the search options."""
+    if not isinstance(num_candidates, int) or isinstance(num_candidates, bool) or num_candidates < 1:
+        raise ValueError(f"search={num_candidates!r}: the number of candidates must be an integer >= 1 (1 = the network alone)")
+    if not float(temperature) > 0:
+        raise ValueError(f"temperature={temperature!r}: must be > 0")
+    if continuation not in CONTINUATIONS:
+        raise ValueError(f"continuation={continuation!r}: must be one of {CONTINUATIONS}")
+    if horizon is not None and (not isinstance(horizon, int) or horizon < 1):
+        raise ValueError(f"horizon={horizon!r}: must be None (to the episode's end) or an integer >= 1 decisions")
+
+
+def team_td(obs: dict, position_m: torch.Tensor, plan_index: torch.Tensor | None) -> TensorDict:
+    """The actor's input TensorDict [B] from ``team_observation``'s flat dict."""
+    b, k = position_m.shape[:2]
+    td = TensorDict({"agents": TensorDict({"position_m": position_m}, batch_size=(b, k))}, batch_size=(b,))
+    if plan_index is not None:
+        td.set("plan_index", plan_index)
+    for name, value in obs.items():
+        td.set(_key(name), value)
+    return td
+
+
+def candidates(actor, td: TensorDict, num_candidates: int, temperature: float) -> torch.Tensor:
+    """[B, M, K] joint goals: candidate 0 the greedy decoding, the rest tempered draws of the decoder.
+    The network runs once per scenario; the decoding runs for every candidate."""
+    b = td.batch_size[0]
+    td = actor[0](td)  # the network's logits, repulsion, gain weights, arrival times
+    dist = actor[-1].get_dist(td)
+    greedy = dist.mode
+    if num_candidates == 1:
+        return greedy[:, None]
+    index = torch.arange(b, device=greedy.device).repeat_interleave(num_candidates - 1)
+    drawn = actor[-1].get_dist(td[index]).sample_tempered(temperature)
+    return torch.cat([greedy[:, None], drawn.reshape(b, num_candidates - 1, -1)], 1)
+
+
+def greedy_goals(actor, tracker: TeamTracker, out: dict, plan_index) -> torch.Tensor:
+    """[N, K]: the network's greedy joint goals for the current slot of a rollout."""
+    obs = team_observation(tracker, out["agents/position_m"], out["agents/sinr_db"], out["agents/distance_m"],
+                           plan_index, tracker.rank)
+    return actor[-1].get_dist(actor[0](team_td(obs, out["agents/position_m"], plan_index))).mode
+
+
+def roll_out(env: UAVNavigationEnv, tracker: TeamTracker, goals: torch.Tensor, actor, decision_every: int,
+             continuation: str = "greedy", horizon: int | None = None) -> torch.Tensor:
+    """Fly goals [N, K] from the env's current state (its scenarios and the tracker's records agree)
+    to the episode's end, or ``horizon`` decisions then the last decision's coverage rate held to the
+    end. Returns each scenario's final coverage score [N] (mean over zones of F_m / T)."""
+    grid, steps_total = tracker.grid, env.config.episode_steps
+    plan = env.plan_index if env.generated else None
+    graph = grid.graph.for_plans(plan)
+    tracker.goal = goals.clone()
+    decisions, start = 0, env._state["covered_count"].clone()
+    slots_in_decision = 0
+    while True:
+        steps = int(tracker.steps[0])
+        if steps >= steps_total:
+            break
+        moves = goal_moves(env._state["position_m"], tracker.goal, grid, graph)
+        out = env.simulate_step(moves)
+        slots_in_decision += 1
+        if continuation == "greedy" or horizon is not None:
+            tracker.observe(out["agents/position_m"], out["agents/sinr_db"], plan)
+        else:
+            tracker.steps = tracker.steps + 1.0
+        if (steps + 1) % decision_every == 0 and steps + 1 < steps_total:
+            decisions += 1
+            if horizon is not None and decisions >= horizon:
+                break
+            if continuation == "greedy":
+                tracker.goal = greedy_goals(actor, tracker, out, plan)
+            start, slots_in_decision = env._state["covered_count"].clone(), 0
+    count = env._state["covered_count"]
+    left = steps_total - int(tracker.steps[0])
+    if left > 0:  # the last decision's rate, held to the end
+        count = count + (count - start) * (left / max(slots_in_decision, 1))
+    return count.mean(-1) / steps_total
+
+
+class Rollouts:
+    """The batched env (B x M scenarios, rng="scenario") and tracker that score candidates.
+
+    ``copy_in(tracker, td, index, keys)``: put the real scenarios' visible state (positions,
+    distance, time, coverage counts, plan, goals, ranks) into the rollout scenarios; ``index`` [N]
+    names the real scenario of each, ``keys`` [N] their random streams."""
+
+    def __init__(self, config, grid, template: UAVNavigationEnv | None = None) -> None:
+        self.config = config.replace(observation="map") if config.observation == "local" else config
+        self.grid, self.template = grid, template
+        self.env: UAVNavigationEnv | None = None
+
+    def _env(self, n: int) -> UAVNavigationEnv:
+        if self.env is None or self.env.num_envs != n:
+            self.env = UAVNavigationEnv(self.config, num_envs=n, seed=0, rng="scenario")
+            if self.env.generated and self.template is not None and self.template.generated:
+                self.env.set_plan_pool(self.template.pool)
+            self.env.reset()
+        return self.env
+
+    def copy_in(self, tracker: TeamTracker, td, index: torch.Tensor, keys: torch.Tensor):
+        env = self._env(index.numel())
+        pos = td.get(("agents", "position_m"))
+        state = env._state
+        state["position_m"] = pos[index].clone()
+        state["distance_m"] = td.get(("agents", "distance_m"))[index].clone()
+        state["steps"] = tracker.steps[index].clone()
+        state["covered_count"] = tracker.covered_count[index].clone()
+        state["energy"] = torch.zeros_like(state["distance_m"])
+        if env.generated:
+            env._set_plans(td.get("plan_index")[index].clone())
+        env._streams = ScenarioStreams(keys.clone())
+        copy = TeamTracker(self.grid, index.numel(), pos.shape[1], pos.device, torch.Generator().manual_seed(0))
+        copy.copy_from(tracker, index)
+        return env, copy
+
+
+class SearchPolicy(GoalPolicy):
+    """The team navigator with per-decision search (module docstring) as a move policy of the plain env.
+
+    actor: the team ProbabilisticActor; env: a template of the env it will fly (its config, and its
+    pool for generated plans); num_candidates = M (1: the network alone, as GoalPolicy)."""
+
+    def __init__(self, actor, env, decision_every: int = 10, cell_stride: int = 2, seed: int = 0, *,
+                 num_candidates: int = 16, temperature: float = 0.1, continuation: str = "greedy",
+                 horizon: int | None = None) -> None:
+        check_search(num_candidates, temperature, continuation, horizon)
+        super().__init__(actor, env, decision_every, cell_stride, seed)
+        self.num_candidates, self.temperature = int(num_candidates), float(temperature)
+        self.continuation, self.horizon = continuation, horizon
+        self.rollouts = Rollouts(env.config, self.grid, env)
+        self.last_scores: torch.Tensor | None = None  # [B, M] of the last decision (for inspection)
+
+    def choose(self, sub, td) -> torch.Tensor:
+        if self.num_candidates == 1:
+            return super().choose(sub, td)
+        b, m = sub.batch_size[0], self.num_candidates
+        if bool((self.tracker.steps != self.tracker.steps[0]).any()):
+            raise ValueError("SearchPolicy: the scenarios of a batch must be at the same slot of their episodes")
+        goals = candidates(self.goal_policy, sub, m, self.temperature)  # [B, M, K]
+        index = torch.arange(b, device=goals.device).repeat_interleave(m)
+        key = mix64(torch.randint(0, 2**62, (b,), generator=self._rng)).to(goals.device)
+        env, tracker = self.rollouts.copy_in(self.tracker, td, index, key[index])
+        scores = roll_out(env, tracker, goals.reshape(b * m, -1), self.goal_policy, self.decision_every,
+                          self.continuation, self.horizon).reshape(b, m)
+        self.last_scores = scores
+        return goals[torch.arange(b, device=goals.device), scores.argmax(-1)]
