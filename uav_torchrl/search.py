@@ -160,6 +160,7 @@ class SearchPolicy(GoalPolicy):
         self.continuation, self.horizon = continuation, horizon
         self.rollouts = Rollouts(env.config, self.grid, env)
         self.last_scores: torch.Tensor | None = None  # [B, M] of the last decision (for inspection)
+        self.last_candidates: torch.Tensor | None = None  # [B, M, K]
 
     def choose(self, sub, td) -> torch.Tensor:
         if self.num_candidates == 1:
@@ -173,5 +174,5 @@ class SearchPolicy(GoalPolicy):
         env, tracker = self.rollouts.copy_in(self.tracker, td, index, key[index])
         scores = roll_out(env, tracker, goals.reshape(b * m, -1), self.goal_policy, self.decision_every,
                           self.continuation, self.horizon).reshape(b, m)
-        self.last_scores = scores
+        self.last_scores, self.last_candidates = scores, goals
         return goals[torch.arange(b, device=goals.device), scores.argmax(-1)]
