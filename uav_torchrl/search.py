@@ -161,6 +161,7 @@ class SearchPolicy(GoalPolicy):
         self.rollouts = Rollouts(env.config, self.grid, env)
         self.last_scores: torch.Tensor | None = None  # [B, M] of the last decision (for inspection)
         self.last_candidates: torch.Tensor | None = None  # [B, M, K]
+        self.counts = {"rollouts": 0, "rollout_slots": 0}  # candidates rolled out, scenario-slots simulated
 
     def choose(self, sub, td) -> torch.Tensor:
         if self.num_candidates == 1:
@@ -172,7 +173,10 @@ class SearchPolicy(GoalPolicy):
         index = torch.arange(b, device=goals.device).repeat_interleave(m)
         key = mix64(torch.randint(0, 2**62, (b,), generator=self._rng)).to(goals.device)
         env, tracker = self.rollouts.copy_in(self.tracker, td, index, key[index])
+        start = float(tracker.steps[0])
         scores = roll_out(env, tracker, goals.reshape(b * m, -1), self.goal_policy, self.decision_every,
                           self.continuation, self.horizon).reshape(b, m)
+        self.counts["rollouts"] += b * m
+        self.counts["rollout_slots"] += b * m * int(float(tracker.steps[0]) - start)
         self.last_scores, self.last_candidates = scores, goals
         return goals[torch.arange(b, device=goals.device), scores.argmax(-1)]
