@@ -41,7 +41,7 @@ def placement_fitness(
     travel_m = torch.gather(path_m[:, None].expand(b, p, k, -1), -1, zone[..., None])[..., 0]  # [B, P, K]
     arrival = torch.ceil(travel_m / config.step_length_m)
     threshold = 10.0 ** ((config.sinr_threshold_db + link_margin_db) / 10.0)
-    ok = (los_sinr(position, config) >= threshold) & (travel_m < 0.5 * UNREACHABLE)
+    ok = (los_sinr(position, config) >= threshold) & (travel_m < 0.5 * UNREACHABLE * graph.zone_m)
     steps = float(config.episode_steps)
     window = graph.cover_window[graph.index(zone)]  # [B, P, K, O] zone indices, M = padding
     m = graph.num_zones

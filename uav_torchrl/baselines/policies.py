@@ -21,6 +21,7 @@ from uav_torchrl.baselines.common import (
     navigate,
     zone_link_probability,
 )
+from uav_torchrl.envs.uav_env import fresh_episode
 from uav_torchrl.world import covered_zones
 
 ACTION_KEY = ("agents", "action")
@@ -66,12 +67,6 @@ class BaselinePolicy(TensorDictModuleBase):
         position_m = td.get(POSITION_KEY)
         td.set(ACTION_KEY, self.act(td, position_m).to(torch.long))
         return td
-
-
-def fresh_episode(td: TensorDictBase) -> torch.Tensor:
-    """[B] bool: scenarios at the first slot of an episode (nothing flown and nothing counted yet)."""
-    flown = td.get(("agents", "distance_m")).sum(-1)
-    return (flown == 0) & (td.get("coverage_score")[..., 0] == 0)
 
 
 class RandomPolicy(BaselinePolicy):

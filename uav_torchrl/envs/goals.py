@@ -3,7 +3,7 @@
 The team navigator decides where to go, not the next 2.8 m. The hall's zone grid is coarsened into
 target cells (the centres of every ``cell_stride``-th zone row and column, the MILP planner's
 candidate points); a goal is a cell index in [0, C) or ``C`` = stay (hover where you are). A goal is
-flown along the zone graph's wall-free shortest path (``baselines.common.navigate``), one legal move
+flown along the zone graph's wall-free shortest path (``world.zone_graph.navigate``), one legal move
 per slot, so no goal ever makes a UAV crash.
 
 Two ways to use it, with one set of functions underneath:
@@ -44,11 +44,13 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Bounded, Categorical, Unbounded
 from torchrl.envs import Transform
 
-from uav_torchrl.baselines.common import UNREACHABLE, ZoneGraph, env_zone_graph, navigate, zone_link_probability
-from uav_torchrl.baselines.policies import fresh_episode
 from uav_torchrl.envs.config import UAVEnvConfig
+from uav_torchrl.envs.link_map import zone_link_probability
+from uav_torchrl.envs.uav_env import fresh_episode
 from uav_torchrl.world import covered_zones
 from uav_torchrl.world.coverage import CoverageTable
+from uav_torchrl.world.geodesic import UNREACHABLE
+from uav_torchrl.world.zone_graph import ZoneGraph, env_zone_graph, navigate
 
 GOAL_KEY = ("agents", "goal")
 ACTION_KEY = ("agents", "action")

@@ -586,3 +586,9 @@ class UAVNavigationEnv(EnvBase):
             value = c.coverage_weight * coverage_share / self.zones_per_disk
         above = sinr > self.sinr_threshold
         return torch.where(above, value, torch.full_like(value, -1.0))
+
+
+def fresh_episode(td: TensorDictBase) -> torch.Tensor:
+    """[B] bool: scenarios at the first slot of an episode (nothing flown and nothing counted yet)."""
+    flown = td.get(("agents", "distance_m")).sum(-1)
+    return (flown == 0) & (td.get("coverage_score")[..., 0] == 0)

@@ -20,7 +20,7 @@ import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
-from uav_torchrl.baselines.common import UNREACHABLE
+from uav_torchrl.world.geodesic import UNREACHABLE
 from uav_torchrl.baselines.evolutionary import evolve_targets, placement_fitness
 from uav_torchrl.envs.goals import GOAL_KEY, TEAM_KEYS, GoalGrid
 
@@ -61,7 +61,7 @@ def planner_cells(target_zone: torch.Tensor, grid: GoalGrid, plan_index: torch.T
     hops = graph.hops[graph.index(target_zone)][..., grid.cell_zone]  # [B, K, C]
     centres = graph.centres_m
     gap = torch.linalg.vector_norm(centres[target_zone][..., None, :] - centres[grid.cell_zone], dim=-1)
-    cost = torch.where(hops < 0.5 * UNREACHABLE, hops * graph.zone_m + 1e-3 * gap, torch.full_like(hops, UNREACHABLE))
+    cost = torch.where(hops < 0.5 * UNREACHABLE, hops * graph.zone_m + 1e-3 * gap, torch.full_like(hops, UNREACHABLE * graph.zone_m))
     b, k, _ = cost.shape
     taken = torch.zeros(b, grid.num_cells, dtype=torch.bool, device=cost.device)
     cells = torch.empty(b, k, dtype=torch.long, device=cost.device)

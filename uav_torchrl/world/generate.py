@@ -26,7 +26,6 @@ import argparse
 import functools
 import math
 import random
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,7 +34,7 @@ import yaml
 
 from uav_torchrl.world.coverage import CoverageTable, _coverage_table, stack_coverage_tables
 from uav_torchrl.world.floorplan import START_CLEARANCE_M, Floorplan, point_segment_distance_m
-from uav_torchrl.world.motion import crosses_walls
+from uav_torchrl.world.geodesic import reachable_zones
 
 GENERATED = "generated"  # the UAVEnvConfig.floorplan value that selects procedural halls
 MIN_GRID_SIZE = 8
@@ -201,38 +200,6 @@ def _clear_corners(edges: _Edges, zone_m: float, area_m: float) -> None:
 
 
 # ------------------------------------------------------------------ checks
-def zone_neighbours(walls_m: torch.Tensor, area_m: float, grid_size: int) -> torch.Tensor:
-    """[M, 4] long: the N, E, S, W neighbour of each zone (index row * G + col), -1 where the hall
-    ends or the segment between the two zone centres touches a wall (the env's motion rule)."""
-    g = grid_size
-    zone_m = area_m / g
-    idx = torch.arange(g * g)
-    row, col = idx // g, idx % g
-    centres = torch.stack([(col + 0.5) * zone_m, (row + 0.5) * zone_m], -1)
-    out = []
-    for dr, dc in ((1, 0), (0, 1), (-1, 0), (0, -1)):
-        r, c = row + dr, col + dc
-        inside = (r >= 0) & (r < g) & (c >= 0) & (c < g)
-        other = r.clamp(0, g - 1) * g + c.clamp(0, g - 1)
-        blocked = crosses_walls(centres, centres[other], walls_m)
-        out.append(torch.where(inside & ~blocked, other, torch.full_like(other, -1)))
-    return torch.stack(out, -1)
-
-
-def reachable_zones(walls_m: torch.Tensor, area_m: float, grid_size: int, start_zone: int) -> torch.Tensor:
-    """[M] bool: zones reachable from ``start_zone`` by breadth-first search on ``zone_neighbours``."""
-    neighbours = zone_neighbours(walls_m, area_m, grid_size).tolist()
-    seen = [False] * grid_size**2
-    seen[start_zone] = True
-    queue = deque([start_zone])
-    while queue:
-        for n in neighbours[queue.popleft()]:
-            if n >= 0 and not seen[n]:
-                seen[n] = True
-                queue.append(n)
-    return torch.tensor(seen)
-
-
 def check_generated(walls_m: torch.Tensor, area_m: float, grid_size: int) -> str | None:
     """None if the plan is acceptable, else the reason (too few walls, a corner too close, a zone cut off)."""
     if walls_m.shape[0] < MIN_WALLS:
