@@ -1,0 +1,11 @@
+# Self-improvement (uav_torchrl/algorithms/self_improve.py): the team navigator trained on the winners of
+# its own per-decision search (expert iteration). Use with model=team: model=team loss=self_improve.
+name: self_improve
+candidates: 16           # joint goals per decision: the greedy decoding + 15 tempered draws of the decoder
+temperature: 0.1         # each UAV samples its conditional logits / temperature (0.1 = logits x 10)
+continuation: hold       # rollouts keep the candidate's goals (greedy: the network decides again every decision)
+horizon: null            # decisions per rollout (null: to the episode's end)
+buffer_decisions: 320    # searched decisions kept (TorchRL replay buffer): 16 scenarios x 20 decisions
+minibatch_size: 8        # decisions per gradient step
+updates_per_batch: 8     # gradient steps per collected batch
+rank_coef: 1.0           # weight of the listwise term (the winner first among the candidates)

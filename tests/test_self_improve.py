@@ -1,0 +1,61 @@
+"""The self-improvement learner (uav_torchrl/algorithms/self_improve.py), its parts tested directly."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from pathlib import Path
+
+from uav_torchrl.algorithms import ALGORITHMS
+from uav_torchrl.algorithms.self_improve import SelfImprove, validate, winner_losses
+
+TINY = ["model=team", "loss=self_improve", "collector.num_envs=2", "collector.total_frames=160", "env.num_uavs=16",
+        "env.num_antennas=16", "env.episode_steps=40", "model.dim=16", "model.conv_channels=4", "model.cell_stride=4",
+        "loss.candidates=4", "loss.minibatch_size=4", "loss.updates_per_batch=2", "env.floorplan=generated",
+        "env.plan_pool_size=4", "curriculum.fixed_plan_share=0.25", "logger=none"]
+
+
+def _cfg(*overrides):
+    from uav_torchrl.training import register_configs
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "configs"), version_base="1.3"):
+        return compose("dqn_train", overrides=[*TINY, *overrides])
+
+
+def test_registered_and_bad_configs_fail_in_one_line():
+    assert ALGORITHMS["self_improve"] == "uav_torchrl.algorithms.self_improve:SelfImprove"
+    for override, match in (("loss.candidates=1", "at least 2"), ("loss.temperature=0", "temperature"),
+                            ("loss.minibatch_size=0", "minibatch_size"), ("model.name=navigator", "model=team")):
+        with pytest.raises(ValueError, match=match):
+            validate(_cfg(override))
+
+
+def test_collect_plays_the_winners_and_learn_puts_a_winner_first(tmp_path):
+    learner = SelfImprove(_cfg("loss.temperature=1.0"), str(tmp_path))  # distinct candidates
+    data, frames = learner.collect()
+    assert frames == 2 * 40 and data.batch_size == (2 * 4,)  # 2 scenarios x 4 decisions
+    scores, winner = data["scores"], data["winner"]
+    assert torch.equal(scores.gather(1, winner[:, None])[:, 0], scores.amax(-1))  # the winner is the best scored
+    metrics = learner.learn(data, None)
+    assert set(metrics) == {"train/winner_nll", "train/listwise", "train/search_gain", "train/winner_is_greedy"}
+    assert metrics["train/search_gain"] >= 0.0
+    # trained on one decision whose winner is not the greedy candidate, the decoding comes to prefer it
+    one = data[:1].clone()
+    one["winner"] = torch.ones(1, dtype=torch.long)
+    actor = learner.actor
+    opt = torch.optim.Adam(actor.parameters(), lr=3e-3)
+    with torch.no_grad():
+        before_nll, before_list = winner_losses(actor, one)
+    for _ in range(30):
+        nll, listwise = winner_losses(actor, one)
+        opt.zero_grad()
+        (nll + listwise).backward()
+        opt.step()
+    with torch.no_grad():
+        after_nll, after_list = winner_losses(actor, one)
+    assert after_nll < before_nll - 0.1 and after_list < before_list - 0.1  # the winner rose among them
+    state = learner.state()
+    learner.restore({"model": actor.state_dict(), "learner": state})
+    learner.close()
