@@ -113,7 +113,8 @@ def make_policy(name: str, env: UAVNavigationEnv, cfg: DictConfig):
         try:  # a team navigator's options: search over M candidates per decision, fresh weights
             return load_policy(cfg.checkpoints.dqn, env, search=int(cfg.get("search", 1)),
                                weights=str(cfg.get("weights", "trained")),
-                               search_options=OmegaConf.to_container(cfg.get("search_options") or {}, resolve=True))
+                               search_options=OmegaConf.to_container(cfg.search_options, resolve=True)
+                               if cfg.get("search_options") is not None else None)
         except ValueError as exc:
             fail("checkpoints.dqn", cfg.checkpoints.dqn, str(exc))
     return make_baseline(name, env, **OmegaConf.to_container(cfg.baseline_options, resolve=True).get(name, {}))

@@ -24,11 +24,12 @@ from tensordict import TensorDict
 from uav_torchrl.envs import UAVNavigationEnv
 from uav_torchrl.envs.goals import GOAL_KEY, GoalPolicy, TeamTracker, _key, goal_moves, team_observation
 from uav_torchrl.envs.streams import ScenarioStreams, mix64
+from uav_torchrl.world import covered_zones
 
 CONTINUATIONS = ("greedy", "hold")
 
 
-def check_search(num_candidates, temperature, continuation, horizon) -> None:
+def check_search(num_candidates, temperature, continuation, horizon, replans=None) -> None:
     """One-line ValueErrors for the search options."""
     if not isinstance(num_candidates, int) or isinstance(num_candidates, bool) or num_candidates < 1:
         raise ValueError(f"search={num_candidates!r}: the number of candidates must be an integer >= 1 (1 = the network alone)")
@@ -38,6 +39,8 @@ def check_search(num_candidates, temperature, continuation, horizon) -> None:
         raise ValueError(f"continuation={continuation!r}: must be one of {CONTINUATIONS}")
     if horizon is not None and (not isinstance(horizon, int) or horizon < 1):
         raise ValueError(f"horizon={horizon!r}: must be None (to the episode's end) or an integer >= 1 decisions")
+    if replans is not None and (not isinstance(replans, int) or replans < 0):
+        raise ValueError(f"replans={replans!r}: must be None (every decision) or an integer >= 0 greedy re-decisions")
 
 
 def team_td(obs: dict, position_m: torch.Tensor, plan_index: torch.Tensor | None) -> TensorDict:
@@ -72,11 +75,32 @@ def greedy_goals(actor, tracker: TeamTracker, out: dict, plan_index) -> torch.Te
     return actor[-1].get_dist(actor[0](team_td(obs, out["agents/position_m"], plan_index))).mode
 
 
+def lean_step(env: UAVNavigationEnv, moves: torch.Tensor) -> dict[str, torch.Tensor]:
+    """One slot of the env for legal moves [N, K] (``goal_moves`` makes only those): the state that a
+    rollout needs (positions, distance, time, coverage counts) as ``simulate_step`` updates it, without
+    the wall tests, observations and masks. Returns the positions, SINRs (dB) and distances."""
+    c, s = env.config, env._state
+    displacement = env.directions[moves] * c.step_length_m
+    position = s["position_m"] + displacement
+    link = env._links(position)
+    covered, _ = covered_zones(position, link["sinr"] >= env.sinr_threshold, env.coverage, False, env.plan_index)
+    s["position_m"] = position
+    s["distance_m"] = s["distance_m"] + torch.linalg.vector_norm(displacement, dim=-1)
+    s["steps"] = s["steps"] + 1.0
+    s["covered_count"] = s["covered_count"] + covered
+    return {"agents/position_m": position, "agents/sinr_db": 10.0 * torch.log10(link["sinr"]),
+            "agents/distance_m": s["distance_m"]}
+
+
 def roll_out(env: UAVNavigationEnv, tracker: TeamTracker, goals: torch.Tensor, actor, decision_every: int,
-             continuation: str = "greedy", horizon: int | None = None) -> torch.Tensor:
+             continuation: str = "greedy", horizon: int | None = None, replans: int | None = None) -> torch.Tensor:
     """Fly goals [N, K] from the env's current state (its scenarios and the tracker's records agree)
     to the episode's end, or ``horizon`` decisions then the last decision's coverage rate held to the
-    end. Returns each scenario's final coverage score [N] (mean over zones of F_m / T)."""
+    end; with continuation="greedy" the network decides again at the first ``replans`` decisions
+    (None: at all of them), then the goals are kept. Returns each scenario's final coverage score [N]
+    (mean over zones of F_m / T)."""
+    if continuation == "hold":
+        replans = 0
     grid, steps_total = tracker.grid, env.config.episode_steps
     plan = env.plan_index if env.generated else None
     graph = grid.graph.for_plans(plan)
@@ -88,9 +112,10 @@ def roll_out(env: UAVNavigationEnv, tracker: TeamTracker, goals: torch.Tensor, a
         if steps >= steps_total:
             break
         moves = goal_moves(env._state["position_m"], tracker.goal, grid, graph)
-        out = env.simulate_step(moves)
+        out = lean_step(env, moves)
         slots_in_decision += 1
-        if continuation == "greedy" or horizon is not None:
+        replanning = replans is None or decisions < replans
+        if replanning or horizon is not None:
             tracker.observe(out["agents/position_m"], out["agents/sinr_db"], plan)
         else:
             tracker.steps = tracker.steps + 1.0
@@ -98,7 +123,7 @@ def roll_out(env: UAVNavigationEnv, tracker: TeamTracker, goals: torch.Tensor, a
             decisions += 1
             if horizon is not None and decisions >= horizon:
                 break
-            if continuation == "greedy":
+            if replans is None or decisions <= replans:
                 tracker.goal = greedy_goals(actor, tracker, out, plan)
             start, slots_in_decision = env._state["covered_count"].clone(), 0
     count = env._state["covered_count"]
@@ -152,12 +177,12 @@ class SearchPolicy(GoalPolicy):
     pool for generated plans); num_candidates = M (1: the network alone, as GoalPolicy)."""
 
     def __init__(self, actor, env, decision_every: int = 10, cell_stride: int = 2, seed: int = 0, *,
-                 num_candidates: int = 16, temperature: float = 0.1, continuation: str = "greedy",
-                 horizon: int | None = None) -> None:
-        check_search(num_candidates, temperature, continuation, horizon)
+                 num_candidates: int = 16, temperature: float = 0.1, continuation: str = "hold",
+                 horizon: int | None = None, replans: int | None = None) -> None:
+        check_search(num_candidates, temperature, continuation, horizon, replans)
         super().__init__(actor, env, decision_every, cell_stride, seed)
         self.num_candidates, self.temperature = int(num_candidates), float(temperature)
-        self.continuation, self.horizon = continuation, horizon
+        self.continuation, self.horizon, self.replans = continuation, horizon, replans
         self.rollouts = Rollouts(env.config, self.grid, env)
         self.last_scores: torch.Tensor | None = None  # [B, M] of the last decision (for inspection)
         self.last_candidates: torch.Tensor | None = None  # [B, M, K]
@@ -175,7 +200,7 @@ class SearchPolicy(GoalPolicy):
         env, tracker = self.rollouts.copy_in(self.tracker, td, index, key[index])
         start = float(tracker.steps[0])
         scores = roll_out(env, tracker, goals.reshape(b * m, -1), self.goal_policy, self.decision_every,
-                          self.continuation, self.horizon).reshape(b, m)
+                          self.continuation, self.horizon, self.replans).reshape(b, m)
         self.counts["rollouts"] += b * m
         self.counts["rollout_slots"] += b * m * int(float(tracker.steps[0]) - start)
         self.last_scores, self.last_candidates = scores, goals
