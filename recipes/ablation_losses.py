@@ -28,7 +28,7 @@ COLUMNS = ["series", "loss", "observation", "frames", "epoch", "mean", "ci_low",
 
 
 def train_curve(path: str) -> dict[int, float]:
-    from uav_torchrl.training import load_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint
 
     ck = load_checkpoint(path)
     return {int(h["frames"]): float(h["coverage_score"]) for h in ck["history"]["train"]}

@@ -20,7 +20,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from uav_torchrl.cli import keyvalue_argv
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-from uav_torchrl.envs.goals import GoalPolicy
+from uav_torchrl.policies import GoalPolicy
 from uav_torchrl.jsonio import dump_json
 
 TEAM_CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "configs", "model", "team.yaml")
@@ -38,8 +38,8 @@ def _median_ms(fn, repeats: int) -> float:
 def bench(num_uavs: int, checkpoint: str | None, repeats: int) -> dict:
     from omegaconf import OmegaConf
 
-    from uav_torchrl.training import load_policy
-    from uav_torchrl.training.ppo import make_team_actor, team_settings
+    from uav_torchrl.policies import load_policy
+    from uav_torchrl.models.team import make_team_actor, team_settings
 
     config = UAVEnvConfig.paper(num_uavs=num_uavs)
     env = UAVNavigationEnv(config, seed=0)

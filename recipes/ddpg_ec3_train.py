@@ -18,7 +18,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from uav_torchrl.cli import checked_env_config, exit_on, input_errors, run_or_exit
-from uav_torchrl.ddpg.train import train
+from uav_torchrl.training import train
 from uav_torchrl.training import register_configs, resume_config
 from uav_torchrl.training.phases import SIGNAL_EXIT_CODES
 

@@ -92,7 +92,7 @@ def checked_inputs(cfg: DictConfig, overrides: Sequence[str] = ()) -> tuple[UAVE
         if not path:
             fail(f"checkpoints.{name}", path, f"policies contains {name}: pass checkpoints={{{name}: PATH}} "
                  f"(a checkpoint written by {LEARNED[name]})")
-        from uav_torchrl.training import load_checkpoint
+        from uav_torchrl.checkpoint import load_checkpoint
 
         try:
             trained = load_checkpoint(path)["env_config"]
@@ -105,18 +105,16 @@ def checked_inputs(cfg: DictConfig, overrides: Sequence[str] = ()) -> tuple[UAVE
 
 def make_policy(name: str, env: UAVNavigationEnv, cfg: DictConfig):
     """A baseline from the registry, or a trained policy loaded from cfg.checkpoints[name]."""
-    if name == "drl_ec3":
-        return make_baseline(name, env, checkpoint=cfg.checkpoints[name])
-    if name == "dqn":
-        from uav_torchrl.training import load_policy
+    if name in LEARNED:
+        from uav_torchrl.policies import load_policy
 
-        return load_policy(cfg.checkpoints.dqn, env)
+        return load_policy(cfg.checkpoints[name], env)
     return make_baseline(name, env, **OmegaConf.to_container(cfg.baseline_options, resolve=True).get(name, {}))
 
 
 def training_record(path: str) -> dict:
     """The checkpoint's training reward: its env.reward and the final episode_reward of its metrics.json."""
-    from uav_torchrl.training import load_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint
 
     record = {"path": path, "training_reward": load_checkpoint(path)["env_config"]["reward"]}
     metrics = Path(path).parent / "metrics.json"

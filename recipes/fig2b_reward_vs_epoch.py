@@ -38,7 +38,7 @@ def per_epoch(hist: list[dict], key: str, num_envs: int, steps: int) -> dict[flo
 
 def curves_of(paths: list[str]) -> tuple[dict[str, list[dict[float, float]]], list[dict]]:
     """Per-seed {epoch: value} curves of the training histories in ``paths`` and what each run was."""
-    from uav_torchrl.training import load_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint
 
     curves: dict[str, list[dict[float, float]]] = {"train_reward": [], "train_coverage": [], "eval_coverage": []}
     meta = []

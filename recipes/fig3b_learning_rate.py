@@ -24,7 +24,7 @@ NAME = "fig3b_learning_rate"
 
 def learning_curve(paths: list[str]) -> tuple[list[float], list[dict]]:
     """Accumulated training reward per epoch (rounds of num_envs parallel episodes), band over seeds."""
-    from uav_torchrl.training import load_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint
 
     per = []
     for p in paths:

@@ -15,7 +15,7 @@ import torch
 from uav_torchrl.baselines import EvolutionaryPolicy
 from uav_torchrl.cli import ArgumentParser, fail, run_or_exit
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-from uav_torchrl.training import load_policy
+from uav_torchrl.policies import load_policy
 from uav_torchrl.world import zone_of
 
 HOVER = 0

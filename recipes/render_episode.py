@@ -19,7 +19,9 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from uav_torchrl.cli import run_or_exit  # noqa: E402
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
 from uav_torchrl.evaluation import run_episode  # noqa: E402
-from uav_torchrl.training import load_checkpoint, load_policy, register_configs  # noqa: E402
+from uav_torchrl.checkpoint import load_checkpoint
+from uav_torchrl.policies import load_policy
+from uav_torchrl.training import register_configs  # noqa: E402
 
 register_configs()  # the _env_fields_unset config: env.<field>=... without +
 

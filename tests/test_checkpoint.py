@@ -18,7 +18,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from uav_torchrl.training import register_configs
-from uav_torchrl.training.checkpoint import REMOVED_OPTIONS
+from uav_torchrl.checkpoint import REMOVED_OPTIONS
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -64,7 +64,7 @@ def test_readme_command_gives_the_checkpoints_saved_config():
 def old_checkpoint(**changes) -> dict:
     """A checkpoint dict as written before the options were removed: each at its default, but ``changes``."""
     from uav_torchrl.envs import UAVEnvConfig
-    from uav_torchrl.training.checkpoint import FORMAT
+    from uav_torchrl.checkpoint import FORMAT
 
     cfg = {"time_limit": "truncated", "shaping": {"weight": 1.0, "target": "never_covered", "move_cost": 0.0},
            "eval": {"keep_best": True, "weights": "online"}, "env": {"observation": "local", "compass": False, "role": False}}
@@ -81,7 +81,7 @@ def old_checkpoint(**changes) -> dict:
 def test_an_old_checkpoint_loads_without_the_removed_options(tmp_path):
     """Removed options at their defaults are dropped from the saved run config and env config."""
     from uav_torchrl.envs import UAVEnvConfig
-    from uav_torchrl.training import load_checkpoint, save_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint, save_checkpoint
 
     save_checkpoint(old_checkpoint(), str(tmp_path / "old.pt"))
     ckpt = load_checkpoint(str(tmp_path / "old.pt"))
@@ -95,7 +95,7 @@ def test_an_old_checkpoint_loads_without_the_removed_options(tmp_path):
     ({"shaping__target": "uncovered_now"}, "shaping.target='uncovered_now'"), ({"eval__weights": "target"}, "eval.weights='target'"),
 ])
 def test_a_checkpoint_that_used_a_removed_option_is_refused(tmp_path, change, message):
-    from uav_torchrl.training import load_checkpoint, save_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint, save_checkpoint
 
     save_checkpoint(old_checkpoint(**change), str(tmp_path / "old.pt"))
     with pytest.raises(ValueError, match=re.escape(message)) as info:
@@ -107,7 +107,8 @@ def test_a_checkpoint_that_used_a_removed_option_is_refused(tmp_path, change, me
 def test_every_shipped_checkpoint_loads(name):
     """Each checkpoints/*.pt (saved before the removal) gives its env config and a policy that acts."""
     from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-    from uav_torchrl.training import load_checkpoint, load_policy
+    from uav_torchrl.checkpoint import load_checkpoint
+    from uav_torchrl.policies import load_policy
 
     path = str(ROOT / "checkpoints" / name)
     assert {p.name for p in (ROOT / "checkpoints").glob("*.pt")} == {"navigator_paper_hall.pt", "team_navigator_paper_hall.pt"}
@@ -128,7 +129,7 @@ def test_checkpoint_scores_the_readmes_paper_hall_number():
     """About 30 s: the five held-out test episodes of the README's table."""
     from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
     from uav_torchrl.evaluation import evaluate_policy
-    from uav_torchrl.training import load_policy
+    from uav_torchrl.policies import load_policy
 
     row = next(line for line in README.splitlines() if line.startswith("| navigator (ours), the shipped checkpoint"))
     mean, half_width = map(float, re.search(r"([\d.]+) ± ([\d.]+)", row).groups())

@@ -114,7 +114,7 @@ def test_drl_ec3_reward_hand_computed():
 
 def test_actor_maps_tanh_onto_the_action_bounds():
     """head "angle": saturated pre-activations give the corners of the box: (+-pi, 0 or 1)."""
-    from uav_torchrl.ddpg import Ec3Actor, joint_displacement
+    from uav_torchrl.models.ec3 import Ec3Actor, joint_displacement
 
     actor = Ec3Actor(num_uavs=3, head="angle")
     with torch.no_grad():
@@ -129,7 +129,7 @@ def test_actor_maps_tanh_onto_the_action_bounds():
 
 def test_vector_head_by_hand():
     """head "vector": per UAV (a, b, g) -> (atan2(b, a), (tanh(g) + 1) / 2)."""
-    from uav_torchrl.ddpg import Ec3Actor
+    from uav_torchrl.models.ec3 import Ec3Actor
 
     actor = Ec3Actor(num_uavs=3, state_features=5)
     with torch.no_grad():
@@ -147,10 +147,10 @@ def test_vector_head_by_hand():
 def test_smoke_training_run(tmp_path):
     from hydra import compose, initialize_config_dir
 
-    from uav_torchrl.ddpg import load_drl_ec3_policy
-    from uav_torchrl.ddpg.train import train
+    from uav_torchrl.policies import load_drl_ec3_policy
+    from uav_torchrl.training import train
     from uav_torchrl.training import register_configs
-    from uav_torchrl.training.checkpoint import load_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint
 
     register_configs()
     overrides = [
@@ -211,36 +211,6 @@ def _leaves(tree, prefix=""):
     return {prefix: tree}
 
 
-@pytest.mark.parametrize("stop_after", [2, 4])
-def test_resume_equals_uninterrupted(tmp_path, stop_after):
-    """DDPG stopped after `stop_after` batches and resumed from the path alone: the same actor, critic,
-    targets, Adam moments, noise scale, metrics and CSV logs as the run left alone."""
-    import json
-
-    from uav_torchrl.ddpg.train import train
-
-    full = train(ddpg_cfg(), str(tmp_path / "full"), progress=False)
-    part = train(ddpg_cfg(), str(tmp_path / "part"), stop_after_batches=stop_after, progress=False)
-    assert part == {"interrupted": True, "frames": 64 * stop_after}
-    resumed = train(ddpg_cfg(f"resume={tmp_path / 'part'}"), str(tmp_path / "part"), progress=False)
-    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
-    b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
-    assert (a["frames"], a["updates"]) == (b["frames"], b["updates"]) == (320, 4 * 4)  # batches 2..5 learn
-    for name in ("actor", "critic", "loss", "actor_optimizer", "critic_optimizer", "noise"):
-        la, lb = _leaves(a[name]), _leaves(b[name])
-        assert la.keys() == lb.keys()
-        for k in la:
-            same = torch.equal(la[k], lb[k]) if isinstance(la[k], torch.Tensor) else la[k] == lb[k]
-            assert same, f"{name}{k}"
-    assert a["history"] == b["history"] and len(a["history"]["eval"]) == 1
-    timing = ("train_time_s", "frames_per_s", "timers", "versions")
-    strip = lambda m: json.dumps({k: v for k, v in m.items() if k not in timing}, sort_keys=True)  # noqa: E731
-    assert strip(full) == strip(resumed)
-    logs = lambda run: {str(f.relative_to(run)): f.read_text() for f in sorted(run.glob("*/scalars/train/*.csv"))  # noqa: E731
-                        if "frames_per_s" not in f.name}
-    assert logs(tmp_path / "full") == logs(tmp_path / "part") != {}
-
-
 def test_ddpg_update_by_hand():
     """One DRL-EC3 update as the train loop does it: the critic loss is (Q(s, a) - y)^2 with
     y = r + gamma (1 - done) Q_target(s', mu_target(s')) from the *target* networks (made to differ
@@ -251,8 +221,8 @@ def test_ddpg_update_by_hand():
     from tensordict import TensorDict
     from torchrl.objectives import DDPGLoss, SoftUpdate
 
-    from uav_torchrl.ddpg.models import make_ec3_actor, make_ec3_critic
-    from uav_torchrl.ddpg.train import REWARD_KEY
+    from uav_torchrl.models.ec3 import make_ec3_actor, make_ec3_critic
+    from uav_torchrl.algorithms.ddpg import REWARD_KEY
     from uav_torchrl.envs import UAVEnvConfig
 
     torch.manual_seed(0)

@@ -123,7 +123,7 @@ def test_fig2a_draws_the_given_navigator_in_its_own_observation(tmp_path):
     egocentric views; its coverage equals a hand-built evaluation (paper preset, observation=local)."""
     from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
     from uav_torchrl.evaluation import evaluate_policy
-    from uav_torchrl.training import load_policy
+    from uav_torchrl.policies import load_policy
 
     shipped = ROOT / "checkpoints" / "navigator_paper_hall.pt"
     empty = tmp_path / "empty_cache"
@@ -145,7 +145,7 @@ def test_fig2a_draws_the_given_team_navigator_on_the_plain_env(tmp_path):
 
     from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
     from uav_torchrl.evaluation import evaluate_policy
-    from uav_torchrl.training import load_policy
+    from uav_torchrl.policies import load_policy
 
     run = tmp_path / "run"
     run.mkdir()
@@ -259,7 +259,7 @@ def test_fig3b_learning_rate(tmp_path, cache):
     check_sweep(conv, cfg["horizon_s"])
     assert {num(row, "learning_rate") for row in rows if row["series"] == "learning_curve"} == set(cfg["learning_rates"])
     # each learning rate was trained with that learning rate
-    from uav_torchrl.training import load_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint
 
     for lr, paths in r["dqn_checkpoints"].items():
         assert load_checkpoint(paths[0])["cfg"]["optim"]["lr"] == pytest.approx(float(lr))
@@ -287,7 +287,7 @@ def test_ablation_losses(tmp_path, cache):
     curves = [row for row in rows if row["series"] == "learning_curve"]
     assert {(row["loss"], row["observation"]) for row in curves} == {(row["loss"], row["observation"]) for row in final}
     # each run was trained with its own loss and observation
-    from uav_torchrl.training import load_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint
 
     for key, paths in r["dqn_checkpoints"].items():
         ck = load_checkpoint(paths[0])

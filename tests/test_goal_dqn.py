@@ -12,8 +12,7 @@ from torch import nn
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
 from uav_torchrl.envs.goals import TEAM_KEYS
 from uav_torchrl.models.team import ExclusiveCategorical
-from uav_torchrl.objectives import get_loss_entry
-from uav_torchrl.training.goal_dqn import CompactTeam, GoalQValue, epsilon_at
+from uav_torchrl.algorithms.goal_dqn import CompactTeam, GoalQValue, epsilon_at, make_goal_dqn_loss
 
 SMALL = dict(num_uavs=8, num_antennas=32, floorplan="open", speed_kmh=36.0, episode_steps=100)
 
@@ -36,7 +35,7 @@ def test_td_target_of_a_hand_made_decision_transition():
     """Two UAVs (rank: UAV 0 first), 3 cells + stay, q_scale 0.5, gamma 0.9; transition 0 goes on,
     transition 1 ends the episode. Q of a stored goal is given the goals before it (UAV 1's cell 1
     is taken by UAV 0); the target's max is the greedy decoding's, so UAV 1 cannot take UAV 0's cell."""
-    loss = get_loss_entry("goal_dqn").build(GoalQValue(LogitsActor(), q_scale=0.5), gamma=0.9, loss_function="l2")
+    loss = make_goal_dqn_loss(GoalQValue(LogitsActor(), q_scale=0.5), gamma=0.9, loss_function="l2")
     rank = torch.tensor([[0.2, 0.7]]).expand(2, 2)
     now = torch.tensor([[1.0, 5.0, 2.0, 0.0], [1.0, 5.0, 3.0, 0.0]])  # UAV 0, UAV 1
     nxt = torch.tensor([[4.0, 1.0, 0.0, 0.0], [6.0, 2.0, 1.0, 0.0]])
@@ -89,10 +88,10 @@ def test_epsilon_schedule_by_hand():
 
 def test_compact_replay_rebuilds_the_team_observation():
     """What the buffer keeps of a decision transition rebuilds the env's own team observation."""
-    from uav_torchrl.training.ppo import TEAM_DEFAULTS, make_team_env
+    from uav_torchrl.algorithms.parts import make_env
 
     config = UAVEnvConfig.paper(**{**SMALL, "floorplan": "generated", "plan_pool_size": 2, "episode_steps": 30})
-    env = make_team_env(config, 2, 0, {**TEAM_DEFAULTS, "decision_every": 10}, fixed_plans=())
+    env = make_env(config, 2, seed=0, goals=(10, 2))  # decisions of 10 slots, every 2nd zone a target cell
     gen = torch.Generator().manual_seed(0)
     td = env.reset()
     mask = td["agents", "goal_mask"]
@@ -109,7 +108,8 @@ def test_compact_replay_rebuilds_the_team_observation():
 def test_goal_dqn_smoke_trains_evaluates_and_loads_at_another_team_size(tmp_path, tiny_team_config):
     """Smoke test: the shipped command with model=team loss=goal_dqn runs end to end, and load_policy
     flies its checkpoint on the plain env with another K, no cell given to two UAVs."""
-    from uav_torchrl.training import load_policy, train
+    from uav_torchrl.policies import load_policy
+    from uav_torchrl.training import train
 
     cfg = tiny_team_config("loss=goal_dqn", "loss.batch_size=4", "loss.updates_per_batch=2")
     metrics = train(cfg, str(tmp_path), progress=False)

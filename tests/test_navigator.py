@@ -18,8 +18,9 @@ from torchrl.data import Categorical, Composite, LazyTensorStorage, ReplayBuffer
 
 from uav_torchrl.models import NavigatorQNet
 from uav_torchrl.objectives import make_loss
-from uav_torchrl.training.builders import buffer_keys, make_actor, make_exploration
-from uav_torchrl.training.replay import replay_transforms
+from uav_torchrl.algorithms.parts import buffer_keys, make_exploration
+from uav_torchrl.models.builders import make_actor
+from uav_torchrl.algorithms.replay import replay_transforms
 
 A = 5
 VIEW, COARSE, F = (2, 5, 5), (2, 4, 4), 3
@@ -290,7 +291,7 @@ def test_start_curriculum_mixes_random_and_above_bs_starts(fraction):
     """StartCurriculum(f): a share f of the scenarios start away from the BSs (the paper's take-off
     is within start_jitter_m = 5 m of its BS); 256 scenarios: within 4 binomial sigmas of f."""
     from uav_torchrl.envs import UAVEnvConfig
-    from uav_torchrl.training.builders import make_env
+    from uav_torchrl.algorithms.parts import make_env
 
     config = UAVEnvConfig.paper(num_uavs=4, num_antennas=8, observation="map")
     env = make_env(config, 256, seed=0, random_start_fraction=fraction)
@@ -306,9 +307,10 @@ def test_one_checkpoint_loads_for_other_num_uavs_and_floorplans(tmp_path):
     K = 3 in the maze and K = 6 in the paper hall, and there gives each UAV the Q-values the saved
     network gives that UAV's legal moves; the greedy move is legal."""
     from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-    from uav_torchrl.training import load_policy, save_checkpoint
-    from uav_torchrl.training.builders import make_qnet, model_record
-    from uav_torchrl.training.checkpoint import FORMAT
+    from uav_torchrl.policies import load_policy
+    from uav_torchrl.checkpoint import save_checkpoint
+    from uav_torchrl.models.builders import make_qnet, model_record
+    from uav_torchrl.checkpoint import FORMAT
 
     torch.manual_seed(0)
     model = {**MODEL, "fine_cells": [4, 4], "fine_strides": [2, 2], "coarse_cells": [4], "coarse_strides": [2]}
@@ -336,7 +338,7 @@ def test_potential_shaping_telescopes():
     """gamma = 1: the shaping terms of an episode sum to Phi(s_T) - Phi(s_0) per UAV; at the reset
     nothing is covered, so every UAV's own zone is uncovered and Phi(s_0) = 0."""
     from uav_torchrl.envs import UAVEnvConfig
-    from uav_torchrl.training.builders import make_env
+    from uav_torchrl.algorithms.parts import make_env
 
     config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal", episode_steps=30)
     env = make_env(config, 2, seed=0, shaping_weight=2.0, gamma=1.0)
@@ -355,7 +357,7 @@ def test_potential_by_brute_force():
     the fewest zone moves from UAV k's zone to a zone never covered so far (F_m = 0; brute force over
     all zones); 0 at the reset; the terms telescope."""
     from uav_torchrl.envs import UAVEnvConfig
-    from uav_torchrl.training.builders import make_env
+    from uav_torchrl.algorithms.parts import make_env
 
     config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal",
                                 episode_steps=12, floorplan="open")
@@ -384,7 +386,7 @@ def test_potential_survives_a_partial_reset():
     from torchrl.envs.utils import step_mdp
 
     from uav_torchrl.envs import UAVEnvConfig
-    from uav_torchrl.training.builders import make_env
+    from uav_torchrl.algorithms.parts import make_env
 
     config = UAVEnvConfig.paper(num_uavs=3, num_antennas=8, observation="local", reward="marginal",
                                 episode_steps=12, floorplan="open")
@@ -406,7 +408,7 @@ def test_plan_curriculum_and_shaping_on_a_pool():
     """fixed_plan_share = 0.5 of a 4-plan generated pool: 2 plans are the paper hall (same walls);
     the shaping potential is 0 at reset and finite on every pool plan."""
     from uav_torchrl.envs import UAVEnvConfig
-    from uav_torchrl.training.builders import make_env
+    from uav_torchrl.algorithms.parts import make_env
     from uav_torchrl.world.floorplan import load_floorplan
 
     config = UAVEnvConfig.paper(num_uavs=2, num_antennas=8, observation="local", floorplan="generated", plan_pool_size=4)
@@ -437,8 +439,9 @@ def test_navigator_beats_lloyd_on_a_small_hall(tmp_path):
     from uav_torchrl.baselines import make_baseline
     from uav_torchrl.envs import UAVNavigationEnv
     from uav_torchrl.evaluation import evaluate_policy
-    from uav_torchrl.training import load_policy, register_configs, train
-    from uav_torchrl.training.builders import make_env_config
+    from uav_torchrl.policies import load_policy
+    from uav_torchrl.training import register_configs, train
+    from uav_torchrl.algorithms.parts import make_env_config
 
     register_configs()
     configs = os.path.join(os.path.dirname(__file__), "..", "configs")
@@ -466,7 +469,8 @@ def test_shipped_checkpoint_flies_any_hall_without_a_crash():
 
     from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
     from uav_torchrl.evaluation import run_episode
-    from uav_torchrl.training import load_checkpoint, load_policy
+    from uav_torchrl.checkpoint import load_checkpoint
+    from uav_torchrl.policies import load_policy
 
     path = str(Path(__file__).resolve().parents[1] / "checkpoints" / "navigator_paper_hall.pt")
     saved = load_checkpoint(path)

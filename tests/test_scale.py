@@ -17,11 +17,21 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from uav_torchrl.envs import UAVEnvConfig
-from uav_torchrl.training import (
-    BUFFER_KEYS, find_sweep_runs, load_checkpoint, load_policy, make_actor, make_buffer, make_collector, make_env,
-    make_exploration, make_loss, make_optimizer, make_qnet, make_update, parse_overrides, register_configs,
-    sweep_name, train, worker_env_fns,
+from uav_torchrl.algorithms.parts import (
+    BUFFER_KEYS,
+    make_buffer,
+    make_collector,
+    make_env,
+    make_exploration,
+    make_optimizer,
+    make_update,
+    worker_env_fns,
 )
+from uav_torchrl.objectives import make_loss
+from uav_torchrl.training import find_sweep_runs, parse_overrides, register_configs, sweep_name, train
+from uav_torchrl.checkpoint import load_checkpoint
+from uav_torchrl.policies import load_policy
+from uav_torchrl.models.builders import make_actor, make_qnet
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = str(ROOT / "configs")
@@ -152,7 +162,7 @@ def test_two_workers_learn_like_one_on_small(tmp_path):
 # ------------------------------------------------------------------ compile and device
 def _update_parts(device: str = "cpu", compile: bool = False):
     env, qnet, actor, policy, _ = _policy_parts(SMALL, 1.0, 1.0, 1)
-    loss = make_loss("dqn", actor, env, {"name": "dqn", "gamma": 0.95, "loss_function": "l2"}).to(device)
+    loss = make_loss("dqn", actor, env.base_env, gamma=0.95, loss_function="l2").to(device)
     optimizer = make_optimizer("adam", loss.parameters(), 1e-3)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(1)

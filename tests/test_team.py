@@ -13,11 +13,12 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from uav_torchrl.baselines import make_baseline
 from uav_torchrl.baselines.evolutionary import evolve_targets
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-from uav_torchrl.envs.goals import GOAL_KEY, GoalActions, GoalPolicy, goal_grid, target_zones
+from uav_torchrl.envs.goals import GOAL_KEY, GoalActions, goal_grid, target_zones
+from uav_torchrl.policies import GoalPolicy
 from uav_torchrl.evaluation import evaluate_policy
 from uav_torchrl.models.team import ExclusiveCategorical, TeamActor, disk_overlap
-from uav_torchrl.training.imitation import planner_cells
-from uav_torchrl.training.ppo import TEAM_DEFAULTS, make_team_actor
+from uav_torchrl.algorithms.imitation import planner_cells
+from uav_torchrl.models.team import TEAM_DEFAULTS, make_team_actor
 
 SMALL = dict(num_uavs=8, num_antennas=32, floorplan="open", speed_kmh=36.0, episode_steps=100)
 
@@ -186,7 +187,7 @@ def test_team_actor_is_permutation_equivariant():
 
 
 def test_one_actor_runs_at_every_team_size_and_hall():
-    actor = make_team_actor({**TEAM_DEFAULTS, "dim": 32, "conv_channels": 8})
+    actor = make_team_actor({**TEAM_DEFAULTS, "dim": 32, "conv_channels": 8, "cell_stride": 2})
     for k, plan in ((8, "open"), (32, "paper_hall"), (48, "maze")):
         config = UAVEnvConfig.paper(num_uavs=k, floorplan=plan)
         env = UAVNavigationEnv(config, seed=0)
@@ -266,7 +267,8 @@ def test_planner_cells_are_distinct_and_nearest():
 
 def test_mappo_smoke_trains_evaluates_and_loads(tmp_path, tiny_team_config):
     """Smoke test: the shipped command with loss=mappo runs end to end; load_policy flies the checkpoint."""
-    from uav_torchrl.training import load_policy, train
+    from uav_torchrl.policies import load_policy
+    from uav_torchrl.training import train
 
     cfg = tiny_team_config("warm_start.decisions=4", "warm_start.epochs=1", "loss.minibatch_size=4")
     metrics = train(cfg, str(tmp_path), progress=False)

@@ -16,12 +16,20 @@ from torchrl.objectives import SoftUpdate
 from uav_torchrl.baselines import RandomPolicy
 from uav_torchrl.envs import UAVNavigationEnv
 from uav_torchrl.evaluation import evaluate_policy
-from uav_torchrl.objectives import LossEntry, available_losses, get_loss_entry
-from uav_torchrl.training import (
-    BUFFER_KEYS, load_policy, make_actor, make_buffer, make_collector, make_env, make_env_config,
-    make_exploration, make_loss, make_optimizer, make_qnet, register_configs, train,
+from uav_torchrl.objectives import LossEntry, get_loss_entry
+from uav_torchrl.algorithms.parts import (
+    BUFFER_KEYS,
+    make_buffer,
+    make_collector,
+    make_env,
+    make_env_config,
+    make_exploration,
+    make_optimizer,
 )
-from uav_torchrl.training.builders import loss_uses_dueling
+from uav_torchrl.policies import load_policy
+from uav_torchrl.models.builders import make_actor, make_qnet
+from uav_torchrl.objectives import make_loss
+from uav_torchrl.training import register_configs, train
 
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 LOSSES = ["dqn", "double_dqn", "dueling_dqn", "vdn", "qmix"]
@@ -43,12 +51,13 @@ def cfg_for(*overrides: str):
 
 
 def test_registry_and_configs_agree():
-    # the DQN family, and the team navigator's learners: MAPPO (tests/test_team.py) and DQN over goals (test_goal_dqn.py)
-    registered = sorted(LOSSES + ["mappo", "goal_dqn"])
-    assert available_losses() == registered
-    assert sorted(p.stem for p in Path(CONFIGS, "loss").glob("*.yaml")) == registered
-    assert get_loss_entry("mappo").loop == "uav_torchrl.training.ppo:train_ppo"
-    assert get_loss_entry("goal_dqn").loop == "uav_torchrl.training.goal_dqn:train_goal_dqn"
+    # the DQN family, the team navigator's learners (MAPPO, DQN over goals) and DRL-EC3 (its own recipe's config)
+    from uav_torchrl.algorithms import ALGORITHMS, learner_class
+
+    assert sorted(ALGORITHMS) == sorted(LOSSES + ["mappo", "goal_dqn", "drl_ec3"])
+    assert sorted(p.stem for p in Path(CONFIGS, "loss").glob("*.yaml")) == sorted(set(ALGORITHMS) - {"drl_ec3"})
+    assert {learner_class(n).__name__ for n in LOSSES} == {"DQN"}
+    assert (learner_class("mappo").__name__, learner_class("goal_dqn").__name__) == ("MAPPO", "GoalDQN")
 
 
 def test_env_overrides_without_plus():
@@ -69,11 +78,11 @@ def test_smoke_update_moves_parameters_and_priorities(loss_name, observation):
                               "episode_steps": 10, "reward": "coverage", "speed_kmh": 36.0})
     env = make_env(config, 8, seed=0)
     spec = env.base_env.full_action_spec_unbatched
-    actor = make_actor(config, make_qnet(config, dueling=loss_uses_dueling(loss_name)), spec)
+    actor = make_actor(config, make_qnet(config, dueling=get_loss_entry(loss_name).dueling), spec)
     policy, egreedy = make_exploration(actor, spec["agents", "action"], 1.0, 0.05, 100)
     collector = make_collector(env, policy, frames_per_batch=160, total_frames=320)
     rb = make_buffer(1000, 32, alpha=0.6, beta=0.4, on_disk=False, scratch_dir=None, seed=0)
-    loss = make_loss(loss_name, actor, env, {"name": loss_name, "gamma": 0.9, "loss_function": "l2"})
+    loss = make_loss(loss_name, actor, env.base_env, gamma=0.9, loss_function="l2")
     updater = SoftUpdate(loss, tau=0.1)
     optimizer = make_optimizer("adam", loss.parameters(), 1e-3)
     before = {k: v.clone() for k, v in loss.state_dict().items()}
@@ -263,13 +272,14 @@ def test_load_policy(tmp_path):
 
 def test_keep_best_selects_the_best_periodic_evaluation(tmp_path):
     """eval.keep_best: the final evaluation and best_policy.pt hold the weights of the best periodic
-    evaluation (recomputed here from the saved file on the validation seeds); checkpoint.pt keeps the last."""
+    evaluation, the untrained network at frame 0 included (recomputed here from the saved file on the
+    validation seeds); checkpoint.pt keeps the last."""
     cfg = cfg_for("eval.every_frames=64", "eval.keep_best=true", "eval.seed_offset=400000", "eval.num_seeds=2",
                   "collector.total_frames=384")
     metrics = train(cfg, str(tmp_path), progress=False)
     ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     scores = {h["frames"]: h["coverage_score"] for h in ckpt["history"]["eval"]}
-    assert sorted(scores) == [64, 128, 192, 256, 320, 384]
+    assert sorted(scores) == [0, 64, 128, 192, 256, 320, 384]
     first_best = max(scores, key=lambda f: (scores[f], -f))  # the earliest of the best
     assert metrics["selected"] == {"file": "best_policy.pt", "frames": first_best,
                                    "validation_coverage_score": pytest.approx(scores[first_best])}
@@ -347,7 +357,7 @@ def test_unknown_loss_or_preset_is_a_compose_error():
     cfg = cfg_for()
     with open_dict(cfg):
         cfg.loss.name = "sarsa"
-    with pytest.raises(ValueError, match="unknown loss 'sarsa'; available"):
+    with pytest.raises(ValueError, match="loss.name='sarsa': unknown; available"):
         train(cfg, "/nonexistent/never", progress=False)
 
 
@@ -417,22 +427,6 @@ def test_loss_and_model_plugged_in_by_import_path(tmp_path):
     assert torch.equal(td["agents", "action"], by_hand.argmax(-1))
 
 
-def other_family_loop(cfg, run_dir, *, stop_after_batches=None, progress=True):
-    """A loss family's own training loop (as MAPPO's would be): returns what it was called with."""
-    return {"loop": "other", "loss": cfg.loss.name, "run_dir": run_dir, "stop_after_batches": stop_after_batches}
-
-
-OTHER_FAMILY = LossEntry(build_plugin_loss, loop="test_training:other_family_loop")
-
-
-def test_train_dispatches_on_the_loss_familys_loop(tmp_path):
-    """train() runs the loop that LossEntry.loop names (here an import path), with its arguments."""
-    out = train(cfg_for("loss.name=test_training:OTHER_FAMILY"), str(tmp_path), stop_after_batches=3, progress=False)
-    assert out == {"loop": "other", "loss": "test_training:OTHER_FAMILY", "run_dir": str(tmp_path),
-                   "stop_after_batches": 3}
-    assert not any(tmp_path.iterdir())  # the DQN loop did not run
-
-
 @pytest.mark.parametrize("override, message", [
     ("loss.name=no_such_module:build", r"loss.name='no_such_module:build': cannot import it \(ModuleNotFoundError"),
     ("model.name=test_training:nothing_here", r"model.name='test_training:nothing_here': cannot import it \(AttributeError"),
@@ -471,7 +465,7 @@ def test_replay_io_round_trip_is_bit_exact_and_compact():
     actions; unpack restores every bit."""
     from tensordict import TensorDict
 
-    from uav_torchrl.training.replay_io import pack_storage, unpack_storage
+    from uav_torchrl.algorithms.replay_io import pack_storage, unpack_storage
 
     g = torch.Generator().manual_seed(0)
     n = 6

@@ -3,7 +3,7 @@
 ``make_baseline(name, env, **options)`` builds a TorchRL policy (a ``TensorDictModuleBase`` that
 reads the env's TensorDict and writes ``("agents", "action")``), batched over the env's scenarios.
 Names: random, greedy, lloyd, evolutionary, frontier, milp (``time_limit_s=``, the MILP
-planner of baselines/milp.py), drl_ec3 (``checkpoint=PATH``, a trained DDPG). The flight-aware
+planner of baselines/milp.py); trained policies (DRL-EC3 included) come from ``policies.load_policy``. The flight-aware
 upper bound is ``flight_upper_bound(config)`` (baselines/flight_bound.py); ``coverage_upper_bound``
 is the static greedy placement (it ignores the flight). A new baseline is one entry: ``register_baseline(name, factory)`` with
 ``factory(env, **options) -> policy``, or add it to ``BASELINES`` below. The paper's silhouette image method needs cameras this simulator does
@@ -31,20 +31,12 @@ from uav_torchrl.baselines.policies import (
     FrontierPolicy,
     GreedySinrPolicy,
     LloydPolicy,
+    RandomContinuousPolicy,
     RandomPolicy,
 )
 from uav_torchrl.baselines.flight_bound import flight_upper_bound, solve_flight_bound
 from uav_torchrl.baselines.milp import MilpPolicy, plan_targets
 from uav_torchrl.baselines.upper_bound import coverage_upper_bound
-
-def _drl_ec3(env: Any, checkpoint: str | None = None) -> TensorDictModuleBase:
-    """The trained DRL-EC3 actor (recipes/ddpg_ec3_train.py) of ``checkpoint``."""
-    if checkpoint is None:
-        raise ValueError("baseline 'drl_ec3' needs checkpoint=PATH (train one with recipes/ddpg_ec3_train.py)")
-    from uav_torchrl.ddpg import load_drl_ec3_policy  # lazy: the DDPG agent pulls in the training stack
-
-    return load_drl_ec3_policy(checkpoint, env)
-
 
 BASELINES: dict[str, Callable[..., TensorDictModuleBase]] = {
     "random": RandomPolicy,
@@ -52,7 +44,6 @@ BASELINES: dict[str, Callable[..., TensorDictModuleBase]] = {
     "lloyd": LloydPolicy,
     "evolutionary": EvolutionaryPolicy,
     "frontier": FrontierPolicy,
-    "drl_ec3": _drl_ec3,
     "milp": MilpPolicy,
 }
 """name -> factory(env, **options)."""
@@ -80,6 +71,7 @@ __all__ = [
     "GreedySinrPolicy",
     "LloydPolicy",
     "MilpPolicy",
+    "RandomContinuousPolicy",
     "RandomPolicy",
     "ZoneGraph",
     "coverage_upper_bound",

@@ -8,6 +8,8 @@ leaves the hall: every move is checked with the env's own crash rule before it i
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -199,3 +201,26 @@ class FrontierPolicy(BaselinePolicy):
             near = torch.linalg.vector_norm(g.centres_m - g.centres_m[pick][:, None, :], dim=-1) <= self.spacing_m
             claimed = claimed | (near & has[:, None])
         return navigate(position_m, target, g, self.config)
+
+
+class RandomContinuousPolicy(TensorDictModuleBase):
+    """Uniform random continuous actions: direction ~ U[-pi, pi), fraction ~ U[0, 1] per UAV."""
+
+    in_keys = [("agents", "position_m")]
+    out_keys = [ACTION_KEY]
+
+    def __init__(self, env, seed: int = 0) -> None:
+        super().__init__()
+        base = getattr(env, "base_env", env)
+        self.device = base.device
+        self.generator = torch.Generator(device=self.device)
+        self.set_seed(seed)
+
+    def set_seed(self, seed: int) -> None:
+        self.generator.manual_seed(int(seed))
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        shape = td.get(("agents", "position_m")).shape[:-1]
+        u = torch.rand((*shape, 2), generator=self.generator, device=self.device)
+        td.set(ACTION_KEY, torch.stack([(2 * u[..., 0] - 1) * math.pi, u[..., 1]], -1))
+        return td

@@ -16,11 +16,12 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from uav_torchrl.cli import ArgumentParser, fail, keyvalue_argv, run_or_exit
-from uav_torchrl.ddpg import RandomContinuousPolicy, load_drl_ec3_policy
+from uav_torchrl.baselines.policies import RandomContinuousPolicy
+from uav_torchrl.policies import load_drl_ec3_policy
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
 from uav_torchrl.evaluation import evaluate_policy, interval_text
 from uav_torchrl.jsonio import dump_json
-from uav_torchrl.training.checkpoint import load_checkpoint
+from uav_torchrl.checkpoint import load_checkpoint
 
 
 class HoverPolicy(TensorDictModuleBase):

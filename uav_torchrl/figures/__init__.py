@@ -17,7 +17,7 @@ What every figure recipe does the same way lives here:
   team navigator's run checkpoint.pt stands for the policy that run selected); otherwise the paper
   DQN, the navigator or the team navigator (recipes/dqn_train.py's ``train``, ``model=navigator`` /
   ``model=team``; the drawn policy is the one its run selected, ``selected_policy``) or DRL-EC3
-  (``uav_torchrl.ddpg.train.train``) is trained into a cache folder keyed by
+  (the same ``training.train`` with recipes/ddpg_ec3_train.py's config) is trained into a cache folder keyed by
   a hash of its resolved training config; a cached run is reused when its saved config agrees on
   every setting both configs have (so a field the training code adds later with a default does
   not invalidate it), and figures that need the same DQN train it once.

@@ -132,7 +132,7 @@ def dqn_checkpoints(given: Any, overrides: Sequence[str], reps: list[dict], cach
 
 def train_ddpg(overrides: Sequence[str], seed: int, cache_dir: str, log=print) -> str:
     """Train DRL-EC3 (configs/ddpg_ec3_train.yaml + overrides) or reuse the cached run; the checkpoint path."""
-    from uav_torchrl.ddpg.train import train
+    from uav_torchrl.training import train
 
     return _train_cached("ddpg", "ddpg_ec3_train", train, overrides, seed, cache_dir, log)
 
@@ -151,10 +151,6 @@ def ddpg_checkpoints(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dic
     ec3 = cfg.get("drl_ec3") or {}
     if not ec3.get("train", False):
         return None, "missing: no checkpoints.drl_ec3 given and drl_ec3.train=false"
-    try:
-        import uav_torchrl.ddpg.train  # noqa: F401
-    except ImportError as exc:  # pragma: no cover - the module may not exist in a partial install
-        return None, f"missing: uav_torchrl.ddpg cannot be imported ({exc})"
     env_ov = [f for f in env_overrides(env_cfg) if not f.startswith(("env.action_mode=", "env.reward="))]
     # the JSAC state and reward, and the clip wall rule (a move into a wall is cut short at it)
     overrides = ["env=paper", *env_ov, "env.action_mode=continuous", "env.reward=drl_ec3", "env.state=jsac",
@@ -172,14 +168,14 @@ def ec3_fields(base: UAVEnvConfig, env_cfg: Mapping[str, Any]) -> dict[str, Any]
 
 
 def load_dqn(checkpoint: str, config: UAVEnvConfig):
-    from uav_torchrl.training import load_policy
+    from uav_torchrl.policies import load_policy
 
     return load_policy(checkpoint, UAVNavigationEnv(config, num_envs=1, seed=0))
 
 
 def ec3_config(config: UAVEnvConfig, checkpoint: str) -> UAVEnvConfig:
     """``config`` in DRL-EC3's continuous mode, with the checkpoint's state layout and wall rule."""
-    from uav_torchrl.training import load_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint
 
     trained = load_checkpoint(checkpoint)["env_config"]
     return config.replace(action_mode="continuous", state=trained.get("state", "uav"),
@@ -192,21 +188,21 @@ NAVIGATOR_INPUTS = ("observation", "view_size", "view_cell_m", "coarse_view_size
 def navigator_config(config: UAVEnvConfig, checkpoint: str) -> UAVEnvConfig:
     """``config`` with the navigator checkpoint's observation and view geometry (its inputs); the
     hall, radio, timing, take-off and reward stay the figure's."""
-    from uav_torchrl.training import load_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint
 
     trained = load_checkpoint(checkpoint)["env_config"]
     return config.replace(**{k: trained[k] for k in NAVIGATOR_INPUTS if k in trained})
 
 
 def load_ddpg(checkpoint: str, config: UAVEnvConfig):
-    from uav_torchrl.ddpg import load_drl_ec3_policy
+    from uav_torchrl.policies import load_drl_ec3_policy
 
     return load_drl_ec3_policy(checkpoint, UAVNavigationEnv(ec3_config(config, checkpoint), num_envs=1, seed=0))
 
 
 def history(checkpoint: str) -> dict[str, list]:
     """The training history stored in a checkpoint ({"train": [...], "eval": [...]})."""
-    from uav_torchrl.training import load_checkpoint
+    from uav_torchrl.checkpoint import load_checkpoint
 
     return load_checkpoint(checkpoint).get("history", {"train": [], "eval": []})
 

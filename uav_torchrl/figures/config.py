@@ -109,7 +109,7 @@ def env_overrides(env: Mapping[str, Any] | None) -> list[str]:
 def base_env_config(cfg: DictConfig, checkpoint: str | None = None) -> UAVEnvConfig:
     """The env the figure evaluates in: the DQN checkpoint's env when there is one, else ``paper(**cfg.env)``."""
     if checkpoint:
-        from uav_torchrl.training import load_checkpoint
+        from uav_torchrl.checkpoint import load_checkpoint
 
         return UAVEnvConfig(**load_checkpoint(checkpoint)["env_config"])
     return UAVEnvConfig.paper(**OmegaConf.to_container(cfg.get("env") or {}, resolve=True))

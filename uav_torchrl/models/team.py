@@ -3,7 +3,7 @@
 Inputs are the team observation of ``envs.goals`` (one hall per scenario, one token per UAV):
     team_map  [.., 13, G, G]  -> 2 convolutions (3x3) -> the features of every zone; gathered at the
                                  C target cells and joined with team_cells [.., C, 3] -> cell tokens [.., C, D]
-    team_obs  [.., K, 11]     -> MLP -> UAV tokens [.., K, D]
+    team_obs  [.., K, 12]     -> MLP -> UAV tokens [.., K, D]
     UAV tokens: self-attention over the team, cross-attention to the cell tokens, self-attention again
     logits [.., K, C + 1]: pointer logits (UAV query . cell key / sqrt(D)) plus a learned function of
                            the flight time to the cell, the time left and whether it is the UAV's
@@ -23,13 +23,17 @@ at once (the cells taken before each UAV follow from the goals and the ranks).
 
 from __future__ import annotations
 
+import math
+from functools import partial
+
 import torch
 from torch import distributions as D
 from torch import nn
 
-import math
+from tensordict.nn import TensorDictModule
+from torchrl.modules import ProbabilisticActor, ValueOperator
 
-from uav_torchrl.envs.goals import CELL_FEATURES, MAP_CHANNELS, RADIUS_SCALE, UAV_FEATURES, target_zones
+from uav_torchrl.envs.goals import CELL_FEATURES, GOAL_KEY, MAP_CHANNELS, RADIUS_SCALE, UAV_FEATURES, target_zones
 
 __all__ = ["TeamEncoder", "TeamActor", "TeamCritic", "ExclusiveCategorical"]
 
@@ -357,3 +361,43 @@ class ExclusiveCategorical(D.Distribution):
         """Each UAV's entropy before exclusion [.., K] (an upper bound of its entropy given the others)."""
         p_log = torch.log_softmax(self.logits, -1)
         return -(p_log.exp() * p_log.nan_to_num(neginf=0.0)).sum(-1)
+
+
+# ------------------------------------------------------------------ builders
+ACTOR_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask"),
+              ("agents", "current_goal")]
+CRITIC_KEYS = ["team_map", "team_cells", ("agents", "team_obs")]
+LOG_PROB_KEY = ("agents", "goal_log_prob")
+# the team network's settings at the shipped values (configs/model/team.yaml); a checkpoint saved
+# before a field existed ran with the value here (gain_init)
+TEAM_DEFAULTS = {"decision_every": 10, "cell_stride": 1, "dim": 64, "heads": 4, "conv_channels": 16,
+                 "attention": True, "repulsion": True, "gain": True, "kept_goals": True, "gain_init": 30.0}
+def team_settings(model_cfg: dict) -> dict:
+    """The team model's settings (configs/model/team.yaml) with their defaults."""
+    return {k: model_cfg.get(k, v) for k, v in TEAM_DEFAULTS.items()}
+
+
+def make_team_actor(settings: dict, log_prob: bool = True) -> ProbabilisticActor:
+    """The goal policy: TeamActor logits -> ExclusiveCategorical -> ("agents", "goal") and its log-prob."""
+    net = TeamActor(settings["dim"], settings["heads"], settings["conv_channels"], settings["cell_stride"],
+                    settings["attention"], settings["gain_init"])
+    module = TensorDictModule(net, in_keys=ACTOR_KEYS, out_keys=[("agents", "goal_logits"), ("agents", "repulsion"),
+                                                                ("agents", "gain_weight"), ("agents", "arrival")])
+    dist_keys = {"logits": ("agents", "goal_logits"), "rank": ("agents", "rank"), "repulsion": ("agents", "repulsion")}
+    if settings["gain"]:
+        dist_keys.update(gain_weight=("agents", "gain_weight"), arrival=("agents", "arrival"), window="team_window",
+                         cells="team_cells")
+        if settings["kept_goals"]:
+            dist_keys.update(current_goal=("agents", "current_goal"))
+    return ProbabilisticActor(
+        module, in_keys=dist_keys, out_keys=[GOAL_KEY],
+        distribution_class=partial(ExclusiveCategorical, kernel=net.kernel if settings["repulsion"] else None),
+        return_log_prob=log_prob,
+        log_prob_key=LOG_PROB_KEY,
+    )
+
+
+def make_team_critic(settings: dict) -> ValueOperator:
+    net = TeamCritic(settings["dim"], settings["heads"], settings["conv_channels"], settings["cell_stride"],
+                     settings["attention"])
+    return ValueOperator(net, in_keys=CRITIC_KEYS, out_keys=[("agents", "state_value")])

@@ -1,4 +1,6 @@
-"""Loss registry: ``loss=`` picks one entry; adding a loss is one ``register_loss`` call and one YAML.
+"""The DQN family's loss registry (algorithms/dqn.py): ``loss=`` picks one entry; adding a loss is one
+``register_loss`` call and one YAML. (MAPPO, goal-DQN and DDPG build their TorchRL losses in their own
+modules in algorithms/.)
 
 Every entry builds a TorchRL ``LossModule`` around the Q-value actor (keys under ``"agents"``):
 - ``dqn``: ``DQNLoss(delay_value=True)``, per-UAV TD target on ("agents", "reward") [B, K, 1]
@@ -7,7 +9,7 @@ Every entry builds a TorchRL ``LossModule`` around the Q-value actor (keys under
 - ``dueling_dqn``: ``DQNLoss`` on the dueling network (value + advantage streams);
 - ``vdn`` / ``qmix``: ``QMixerLoss`` with ``VDNMixer`` / ``QMixer`` (state = the env's global
   "state" [B, 4K]) on the team reward "reward" [B, 1].
-All use a target network (``delay_value=True``) that the train loop soft-updates with ``SoftUpdate``.
+All use a target network (``delay_value=True``) that the learner soft-updates with ``SoftUpdate``.
 
 A loss of one's own needs no edit here: ``loss.name=my_pkg.my_mod:build_my_loss`` (an import path,
 "module:attribute") names either a ``LossEntry`` or a ``build`` function as above; the loss
@@ -16,15 +18,15 @@ group's other fields (``gamma``, ``loss_function``, ...) are its keyword argumen
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from typing import Any, Callable
 
 from tensordict.nn import TensorDictModule
 from torchrl.modules import QMixer, VDNMixer
-from torchrl.objectives import ClipPPOLoss, DQNLoss, LossModule, ValueEstimators
-from torchrl.objectives.value import GAE
+from torchrl.objectives import DQNLoss, LossModule, ValueEstimators
 from torchrl.objectives.multiagent import QMixerLoss
+
+from uav_torchrl.plugins import import_object
 
 __all__ = ["LOSSES", "LossEntry", "register_loss", "make_loss", "available_losses", "import_object"]
 
@@ -36,21 +38,17 @@ AGENT_KEYS = dict(
 
 @dataclass(frozen=True)
 class LossEntry:
-    """build(actor, env, gamma=..., loss_function=..., **extra) -> LossModule; dueling: network variant;
-    loop: the training loop that trains it (``training.train.register_loop`` name or "pkg.module:function")."""
+    """build(actor, env, gamma=..., loss_function=..., **extra) -> LossModule; dueling: network variant."""
 
     build: Callable[..., LossModule]
     dueling: bool = False
-    team_reward: bool = False
-    loop: str = "dqn"
 
 
 LOSSES: dict[str, LossEntry] = {}
 
 
-def register_loss(name: str, build: Callable[..., LossModule], *, dueling: bool = False, team_reward: bool = False,
-                  loop: str = "dqn"):
-    LOSSES[name] = LossEntry(build, dueling, team_reward, loop)
+def register_loss(name: str, build: Callable[..., LossModule], *, dueling: bool = False) -> None:
+    LOSSES[name] = LossEntry(build, dueling)
 
 
 def available_losses() -> list[str]:
@@ -65,20 +63,6 @@ def get_loss_entry(name: str) -> LossEntry:
         target = import_object(name, "loss.name", LossEntry)
         return target if isinstance(target, LossEntry) else LossEntry(target)
     raise ValueError(f"unknown loss {name!r}; available: {available_losses()} or an import path pkg.module:build")
-
-
-def import_object(path: str, key: str, also: type | None = None) -> Any:
-    """The callable (or instance of ``also``) at ``path`` ("pkg.module:attribute"); a one-line
-    ValueError naming ``key`` otherwise."""
-    module, _, attr = path.partition(":")
-    try:
-        target = getattr(importlib.import_module(module), attr)
-    except (ImportError, AttributeError, ValueError) as exc:
-        raise ValueError(f"{key}={path!r}: cannot import it ({type(exc).__name__}: {exc}); "
-                         "the module must be importable, e.g. PYTHONPATH=. for a file in this folder") from None
-    if not callable(target) and not (also is not None and isinstance(target, also)):
-        raise ValueError(f"{key}={path!r}: not callable ({type(target).__name__})")
-    return target
 
 
 def make_loss(name: str, actor, env, **kwargs: Any) -> LossModule:
@@ -143,39 +127,5 @@ def _mixer(actor, env, *, gamma: float, mixer: str, loss_function: str = "l2", m
 register_loss("dqn", _dqn)
 register_loss("double_dqn", lambda actor, env, **kw: _dqn(actor, env, **{**kw, "double": True}))
 register_loss("dueling_dqn", _dqn, dueling=True)
-register_loss("vdn", lambda actor, env, **kw: _mixer(actor, env, mixer="vdn", **kw), team_reward=True)
-register_loss("qmix", lambda actor, env, **kw: _mixer(actor, env, mixer="qmix", **kw), team_reward=True)
-
-
-def _mappo(actor, critic, *, clip_epsilon: float, entropy_coef: float, critic_coef: float, gamma: float,
-           lmbda: float, **_: Any):
-    """MAPPO's parts: ClipPPOLoss on per-UAV advantages and values (under "agents") and the GAE that
-    computes them (per UAV: each UAV's reward, done and centralised value)."""
-    agent = lambda name: ("agents", name)  # noqa: E731
-    loss = ClipPPOLoss(actor, critic, clip_epsilon=float(clip_epsilon), entropy_coeff=float(entropy_coef),
-                       critic_coeff=float(critic_coef), loss_critic_type="smooth_l1", normalize_advantage=True)
-    keys = dict(advantage=agent("advantage"), value_target=agent("value_target"), value=agent("state_value"))
-    loss.set_keys(action=agent("goal"), sample_log_prob=agent("goal_log_prob"), **keys)
-    gae = GAE(gamma=float(gamma), lmbda=float(lmbda), value_network=critic, average_gae=False)
-    gae.set_keys(reward=agent("reward"), done=agent("done"), terminated=agent("terminated"), **keys)
-    return loss, gae
-
-
-# build(actor, critic, **cfg.loss) -> (ClipPPOLoss, GAE), trained by the PPO loop over goal actions
-register_loss("mappo", _mappo, loop="uav_torchrl.training.ppo:train_ppo")
-
-
-def _goal_dqn(qvalue, *, gamma: float, loss_function: str = "l2", **_: Any) -> LossModule:
-    """DQN over goal actions: DQNLoss on each UAV's Q-value of its goal (training.goal_dqn.GoalQValue),
-    a target network, TD(0) per UAV: ("agents", "reward") [B, K, 1] with ("agents", "done" /
-    "terminated") of the same shape; gamma per decision."""
-    loss = DQNLoss(qvalue, loss_function=loss_function, delay_value=True, action_space="categorical")
-    agent = lambda name: ("agents", name)  # noqa: E731
-    loss.set_keys(action=agent("goal"), action_value=agent("action_value"), value=agent("chosen_action_value"),
-                  reward=agent("reward"), done=agent("done"), terminated=agent("terminated"))
-    loss.make_value_estimator(ValueEstimators.TD0, gamma=float(gamma))
-    return loss
-
-
-# build(GoalQValue, **cfg.loss) -> DQNLoss, trained by the team navigator's loop over goal actions
-register_loss("goal_dqn", _goal_dqn, loop="uav_torchrl.training.goal_dqn:train_goal_dqn")
+register_loss("vdn", lambda actor, env, **kw: _mixer(actor, env, mixer="vdn", **kw))
+register_loss("qmix", lambda actor, env, **kw: _mixer(actor, env, mixer="qmix", **kw))

@@ -6,7 +6,7 @@
     checkpoint:  RunCounters (frames, updates, history, best), run_record, write_checkpoint, checkpoint_dir
     final:       finish_run (final greedy evaluation, metrics.json, learning_curve.png, closes the logger)
 
-Used by the DQN loop (training/train.py) and the DDPG loop (ddpg/train.py).
+The pieces of the one loop (training/runner.py).
 """
 
 from __future__ import annotations
@@ -29,31 +29,29 @@ from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
 from uav_torchrl.jsonio import dump_json
-from uav_torchrl.training import builders as B
-from uav_torchrl.training.checkpoint import FORMAT, load_checkpoint, save_checkpoint
+from uav_torchrl.algorithms.base import checkpoint_dir, positive_int  # noqa: F401 (checkpoint_dir: re-exported)
+from uav_torchrl.algorithms.parts import make_env_config
+from uav_torchrl.evaluation import evaluate_policy
+from uav_torchrl.checkpoint import FORMAT, load_checkpoint, save_checkpoint
 from uav_torchrl.training.sweeps import sweep_name
 
 CHECKPOINT_FILE, BEST_FILE, VERSIONS_FILE, WANDB_ID_FILE = "checkpoint.pt", "best_policy.pt", "versions.json", "wandb_id.txt"
 
 
 # ------------------------------------------------------------------ set-up
-def positive_int(name: str, value: Any) -> int:
-    """``value`` if it is an int > 0, else a one-line ValueError naming ``name``."""
-    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-        raise ValueError(f"{name}={value!r}: must be a positive integer")
-    return value
-
-
 def validate_common(cfg: DictConfig) -> None:
     """The checks every loop shares (env, collector, eval, checkpoint, logger, device): a bad
     value raises a one-line ValueError naming the key, before anything is written."""
-    B.make_env_config(cfg.env)  # UAVEnvConfig validates every field
+    make_env_config(cfg.env)  # UAVEnvConfig validates every field
     c = cfg.collector
     num_envs = positive_int("collector.num_envs", c.num_envs)
     fpb = positive_int("collector.frames_per_batch", c.frames_per_batch)
     positive_int("collector.total_frames", c.total_frames)
     if fpb % num_envs:
         raise ValueError(f"collector.frames_per_batch={fpb}: must be a multiple of collector.num_envs={num_envs}")
+    if c.total_frames < fpb:
+        raise ValueError(f"collector.total_frames={c.total_frames}: less than one batch (collector.frames_per_batch="
+                         f"{fpb}); a run trains whole batches")
     if "learning_starts" in c:
         check_learning_starts(c.total_frames, c.learning_starts)
     for key in ("eval.every_frames", "eval.num_seeds", "eval.final_episodes", "checkpoint.every_frames", "num_threads"):
@@ -120,7 +118,7 @@ def make_run_logger(cfg: DictConfig, run_dir: str):
             run_id = uuid.uuid4().hex[:8]  # W&B run ids: lowercase letters and digits
             with open(path, "w") as fh:
                 fh.write(run_id + "\n")
-    return B.make_logger(
+    return make_logger(
         cfg.logger.backend, run_dir, cfg.logger.exp_name, mode=cfg.logger.get("mode", "offline"),
         project=cfg.logger.get("project"), group=cfg.logger.get("group"),
         config=OmegaConf.to_container(cfg, resolve=True), id=run_id,
@@ -142,6 +140,31 @@ def progress_bar(total: int, initial: int, progress: bool) -> tuple[tqdm, ExitSt
     if not bar.disable:
         stack.enter_context(logging_redirect_tqdm(loggers=[logging.getLogger("torchrl")]))
     return bar, stack
+
+
+def make_logger(backend: str, run_dir: str, exp_name: str, **kwargs: Any):
+    """TorchRL logger: "wandb" (offline unless mode=online), "csv" or "none" (returns None)."""
+    if backend == "none":
+        return None
+    if backend == "csv":
+        from torchrl.record.loggers.csv import CSVLogger
+
+        return CSVLogger(exp_name=exp_name, log_dir=run_dir)
+    if backend == "wandb":
+        from torchrl.record.loggers.wandb import WandbLogger
+
+        os.environ.setdefault("WANDB_SILENT", "true")
+        mode = kwargs.get("mode", "offline")
+        return WandbLogger(
+            exp_name=exp_name,
+            offline=mode != "online",
+            save_dir=run_dir,
+            project=kwargs.get("project", "uav-torchrl"),
+            group=kwargs.get("group"),
+            config=kwargs.get("config"),
+            id=kwargs.get("id"),  # a resumed run's id: the same W&B run continues (resume="allow")
+        )
+    raise ValueError(f"unknown logger {backend!r}; available: ['wandb', 'csv', 'none']")
 
 
 # ------------------------------------------------------------------ resume config
@@ -271,8 +294,6 @@ def close_logger(logger) -> None:
 # ------------------------------------------------------------------ validation and selection
 def greedy_evaluation(actor, config, seeds, device) -> dict:
     """evaluate_policy on held-out seeds, without touching the training RNG streams."""
-    from uav_torchrl.evaluation import evaluate_policy
-
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # single-scenario episodes: tensors too small to gain from threads
     try:
@@ -366,11 +387,6 @@ def write_checkpoint(run_dir: str, record: dict, counters: RunCounters, state: d
     with timeit("checkpoint"):
         save_checkpoint({**record, **counters.saved(), **state, "rng": {"torch": torch.get_rng_state(), **(rng or {})}},
                         os.path.join(run_dir, CHECKPOINT_FILE))
-
-
-def checkpoint_dir(path: str) -> str:
-    """The run folder of a ``resume=`` path (a run folder or a checkpoint.pt in it)."""
-    return path if os.path.isdir(path) else os.path.dirname(os.path.abspath(path))
 
 
 def next_multiple(frames: int, every: int) -> int:

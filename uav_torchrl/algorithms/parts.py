@@ -1,4 +1,5 @@
-"""Builders for the DQN pipeline, each a few lines over a TorchRL part."""
+"""The learners' shared builders, each a few lines over a TorchRL part: env, collector, replay buffer,
+exploration, optimizer, gradient step, and the collector state a checkpoint keeps."""
 
 from __future__ import annotations
 
@@ -8,18 +9,16 @@ import shutil
 from typing import Any, Callable, Mapping
 
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictPrioritizedReplayBuffer
 from torchrl.envs import Compose, RewardSum, TransformedEnv
-from torchrl.modules import EGreedyModule, QValueActor
+from torchrl.modules import EGreedyModule
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
+from uav_torchrl.envs.goals import GoalActions
 from uav_torchrl.envs.shaping import PotentialShaping, StartCurriculum, mix_plan_pool
-from uav_torchrl.models import NavigatorQNet, PaperQNet
-from uav_torchrl.objectives import get_loss_entry, import_object, make_loss as _make_loss
-from uav_torchrl.training.replay import replay_transforms
 
 # What the replay buffer keeps of each transition (observations once per scenario, not per UAV).
 BUFFER_KEYS = [
@@ -66,22 +65,6 @@ def view_transform(env):
     return RebuildViews(base), tuple(VIEW_KEYS), tuple(STATE_KEYS)
 
 
-def model_record(model: Mapping[str, Any] | None, dueling: bool, observation_spec=None) -> dict[str, Any]:
-    """The model config stored in a checkpoint (``load_policy`` rebuilds the network from it)."""
-    if model_name(model) == "paper":
-        return {"name": "paper", "dueling": bool(dueling), "head_hidden": int((model or {}).get("head_hidden", 128))}
-    record = dict(model)
-    record["dueling"] = bool(record.get("dueling", False) or dueling)
-    if observation_spec is not None and model_name(model) == "navigator":
-        record.update(navigator_shapes(observation_spec))
-    return record
-
-
-def make_replay_transform(n_steps: int, gamma: float, views=None):
-    """The buffer's transform (training/replay.py): n-step returns, flattening, view rebuilding."""
-    return replay_transforms(n_steps, gamma, views)
-
-
 def make_env_config(env_cfg: Mapping[str, Any]) -> UAVEnvConfig:
     """``UAVEnvConfig.paper(**cfg.env)``; a bad field gives UAVEnvConfig's one-line ValueError."""
     return UAVEnvConfig.paper(**dict(env_cfg))
@@ -90,114 +73,31 @@ def make_env_config(env_cfg: Mapping[str, Any]) -> UAVEnvConfig:
 def make_env(
     config: UAVEnvConfig, num_envs: int, device: str = "cpu", seed: int = 0, *,
     shaping_weight: float = 0.0, gamma: float = 0.99, random_start_fraction: float = 0.0,
-    fixed_plans: tuple[str, ...] = (), fixed_plan_share: float = 0.0,
+    fixed_plans: tuple[str, ...] = (), fixed_plan_share: float = 0.0, goals: tuple[int, int] | None = None,
 ) -> TransformedEnv:
-    """The batched env with an episode-return counter ("episode_reward", the env's team reward).
+    """The batched env of a learner, seeded with ``seed``.
 
-    Training options, each a TorchRL transform (envs/shaping.py): ``random_start_fraction`` > 0
-    (StartCurriculum: that share of the resets take off at uniform positions) and
-    ``shaping_weight`` > 0 (PotentialShaping with discount ``gamma``; after RewardSum, so
-    "episode_reward" stays the env's own reward); ``fixed_plans`` with ``fixed_plan_share`` > 0
-    (floorplan="generated": that share of the pool replaced by the named plans, mix_plan_pool).
+    ``fixed_plans`` with ``fixed_plan_share`` > 0 (floorplan="generated": that share of the pool
+    replaced by the named plans, mix_plan_pool). ``goals=(decision_every, cell_stride)``: the decision
+    env of the team learners (GoalActions: each step one decision of ``decision_every`` slots). Else
+    an episode-return counter ("episode_reward", the env's team reward) and the training options,
+    each a TorchRL transform (envs/shaping.py): ``random_start_fraction`` > 0 (StartCurriculum: that
+    share of the resets take off at uniform positions) and ``shaping_weight`` > 0 (PotentialShaping
+    with discount ``gamma``; after RewardSum, so "episode_reward" stays the env's own reward).
     """
     env = UAVNavigationEnv(config, num_envs=num_envs, device=device, seed=seed)
     if fixed_plan_share > 0 and fixed_plans:
         mix_plan_pool(env, list(fixed_plans), fixed_plan_share)
+    if goals is not None:
+        transform = GoalActions(env, *goals)
+        transform.set_seed(seed)
+        return TransformedEnv(env, transform)
     transforms = [RewardSum(in_keys=["reward"], out_keys=["episode_reward"])]
     if random_start_fraction > 0:
         transforms.insert(0, StartCurriculum(random_start_fraction, seed=seed))
     if shaping_weight > 0:
         transforms.append(PotentialShaping(gamma, shaping_weight))
     return TransformedEnv(env, Compose(*transforms))
-
-
-MODELS = ("paper", "navigator", "team")
-MASK_KEY = ("agents", "action_mask")
-# What the navigator reads of each UAV: fine view, coarse view, scalars.
-NAVIGATOR_KEYS = [("agents", "view"), ("agents", "view_coarse"), ("agents", "observation")]
-
-
-def model_name(model: Mapping[str, Any] | None) -> str:
-    """"paper", "navigator" or a plug-in's import path "pkg.module:build" (checked importable)."""
-    name = "paper" if model is None else model.get("name", "paper")
-    if ":" in str(name):
-        import_object(name, "model.name")
-        return name
-    if name not in MODELS:
-        raise ValueError(f"unknown model {name!r}; available: {list(MODELS)} or an import path pkg.module:build")
-    return name
-
-
-def navigator_shapes(observation_spec) -> dict[str, Any]:
-    """The input shapes the navigator is built for, read from the env's observation spec."""
-    keys = observation_spec.keys(True)
-    missing = [k for k in NAVIGATOR_KEYS if k not in keys]
-    if missing:
-        raise ValueError(f"model=navigator needs the env keys {missing} (set env.observation=local)")
-    return {
-        "view_shape": list(observation_spec["agents", "view"].shape[-3:]),
-        "coarse_shape": list(observation_spec["agents", "view_coarse"].shape[-3:]),
-        "num_scalars": int(observation_spec["agents", "observation"].shape[-1]),
-    }
-
-
-def make_qnet(
-    config: UAVEnvConfig, dueling: bool = False, head_hidden: int = 128, *,
-    model: Mapping[str, Any] | None = None, observation_spec=None,
-) -> torch.nn.Module:
-    """The Q-network of ``model`` (a model config group; None: the paper's network).
-
-    navigator: its input shapes come from ``observation_spec`` (the env's) or from the model's own
-    ``view_shape`` / ``coarse_shape`` / ``num_scalars`` entries (a checkpoint's model_cfg).
-    A plug-in (``model.name=pkg.module:build``): ``build(config, observation_spec, model) -> nn.Module``
-    (uav_torchrl/models/__init__.py).
-    """
-    name = model_name(model)
-    if ":" in name:
-        return import_object(name, "model.name")(config, observation_spec, dict(model))
-    if name == "paper":
-        size = config.num_uavs if config.observation == "rss" else config.grid_size
-        return PaperQNet(
-            config.num_uavs, config.num_actions, size, config.observation, dueling=dueling, head_hidden=head_hidden
-        )
-    shapes = navigator_shapes(observation_spec) if observation_spec is not None else model
-    return NavigatorQNet(
-        shapes["view_shape"], shapes["coarse_shape"], shapes["num_scalars"], config.num_actions,
-        fine_cells=model["fine_cells"], fine_strides=model["fine_strides"],
-        coarse_cells=model["coarse_cells"], coarse_strides=model["coarse_strides"],
-        hidden=model["hidden"], dueling=bool(model.get("dueling", False) or dueling),
-    )
-
-
-def action_mask_key(model: Mapping[str, Any] | None):
-    """("agents", "action_mask") when the model acts (and bootstraps) on legal moves only, else None."""
-    return MASK_KEY if model_name(model) == "navigator" and model.get("masked", True) else None
-
-
-def make_actor(config: UAVEnvConfig, qnet: torch.nn.Module, action_spec, model: Mapping[str, Any] | None = None) -> QValueActor:
-    """Greedy Q-policy: writes ("agents", "action" | "action_value" | "chosen_action_value").
-
-    action_spec: the env's unbatched full action spec (Composite with "agents" of shape [K]).
-    With a masked navigator the greedy action (and so DQNLoss's TD-target max, which reads the
-    same actor on ("next", ...)) ranges over the legal moves ("agents", "action_mask") only.
-    """
-    name = model_name(model)
-    if ":" in name:  # a plug-in names the env keys its forward reads
-        in_keys = [tuple(k) if isinstance(k, (list, tuple)) else k for k in qnet.in_keys]
-    elif name == "navigator":
-        in_keys = list(NAVIGATOR_KEYS)
-    else:
-        in_keys = ["observation"] if config.observation == "rss" else ["observation", ("agents", "observation")]
-    module = TensorDictModule(qnet, in_keys=in_keys, out_keys=[("agents", "action_value")])
-    return QValueActor(
-        module,
-        spec=action_spec,
-        action_space="categorical",
-        action_key=("agents", "action"),
-        action_value_key=("agents", "action_value"),
-        chosen_action_value_key=("agents", "chosen_action_value"),
-        action_mask_key=action_mask_key(model),
-    )
 
 
 def make_exploration(actor, action_spec, eps_init: float, eps_end: float, annealing_frames: int, mask_key=None):
@@ -317,11 +217,6 @@ def make_buffer(
     )
 
 
-def make_loss(name: str, actor, env, loss_cfg: Mapping[str, Any]):
-    kwargs = {k: v for k, v in dict(loss_cfg).items() if k not in ("name", "tau")}
-    return _make_loss(name, actor, env.base_env if hasattr(env, "base_env") else env, **kwargs)
-
-
 def make_update(loss, optimizer: torch.optim.Optimizer, max_grad_norm: float, compile: bool = False):
     """``update(sample) -> (loss, grad_norm)``: one gradient step on a sampled batch.
 
@@ -352,30 +247,31 @@ def make_optimizer(name: str, params, lr: float, **kwargs: Any) -> torch.optim.O
     raise ValueError(f"unknown optimizer {name!r}; available: ['adam', 'sgd']")
 
 
-def make_logger(backend: str, run_dir: str, exp_name: str, **kwargs: Any):
-    """TorchRL logger: "wandb" (offline unless mode=online), "csv" or "none" (returns None)."""
-    if backend == "none":
-        return None
-    if backend == "csv":
-        from torchrl.record.loggers.csv import CSVLogger
-
-        return CSVLogger(exp_name=exp_name, log_dir=run_dir)
-    if backend == "wandb":
-        from torchrl.record.loggers.wandb import WandbLogger
-
-        os.environ.setdefault("WANDB_SILENT", "true")
-        mode = kwargs.get("mode", "offline")
-        return WandbLogger(
-            exp_name=exp_name,
-            offline=mode != "online",
-            save_dir=run_dir,
-            project=kwargs.get("project", "uav-torchrl"),
-            group=kwargs.get("group"),
-            config=kwargs.get("config"),
-            id=kwargs.get("id"),  # a resumed run's id: the same W&B run continues (resume="allow")
-        )
-    raise ValueError(f"unknown logger {backend!r}; available: ['wandb', 'csv', 'none']")
+def _flat(td) -> dict[str, torch.Tensor]:
+    return {"/".join(k) if isinstance(k, tuple) else k: v.clone() for k, v in td.items(True, True)}
 
 
-def loss_uses_dueling(name: str) -> bool:
-    return get_loss_entry(name).dueling
+def collector_state(collector, env) -> dict[str, Any]:
+    """What a single-process ``Collector`` over ``env`` (a TransformedEnv of UAVNavigationEnv) needs
+    to continue exactly: its state dict, the env's simulation state, last outputs and RNG, and the
+    collector's carrier TensorDict (the observation the next step acts on)."""
+    base = env.base_env
+    return {
+        "collector": dict(collector.state_dict()),
+        "env_state": {k: v.clone() for k, v in base._state.items()},
+        "env_obs": {k: v.clone() for k, v in base._obs.items()},
+        "env_rng": base._generator.get_state(),
+        "carrier": _flat(collector._carrier),
+    }
+
+
+def restore_collector_state(collector, env, saved: dict[str, Any]) -> None:
+    """Inverse of ``collector_state`` on a freshly built collector and env of the same run."""
+    collector.load_state_dict(saved["collector"])
+    base = env.base_env
+    base._generator.set_state(saved["env_rng"])
+    base._state = dict(saved["env_state"])
+    base._obs = dict(saved["env_obs"])
+    for key, value in saved["carrier"].items():
+        if not key.startswith("collector/"):
+            collector._carrier.set(tuple(key.split("/")), value)

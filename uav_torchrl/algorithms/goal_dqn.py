@@ -13,7 +13,7 @@ by DQN instead of MAPPO (the comparison row of docs/team.md).
                  r_i + gamma Q'_i(s', a'_i | a'_<i), a' the target network's greedy decoding of s'
                  (per decision: the reward of the decision's slots, the discount per decision);
                  SoftUpdate of the target network
-    the rest  -> ppo.train_team: validation with keep-best, checkpoints, the final evaluation.
+    the rest  -> training/runner.py: validation with keep-best, checkpoints, the final evaluation.
 A checkpoint holds the team actor's weights under "model", as MAPPO's does: ``load_policy`` returns
 the same greedy GoalPolicy (any K, any hall).
 """
@@ -21,7 +21,6 @@ the same greedy GoalPolicy (any K, any hall).
 from __future__ import annotations
 
 import types
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -29,19 +28,16 @@ from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl._utils import timeit
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.envs import Transform, TransformedEnv
+from torchrl.envs import Transform
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives import DQNLoss, SoftUpdate
+from torchrl.objectives import DQNLoss, LossModule, SoftUpdate, ValueEstimators
 
-from uav_torchrl.envs.goals import GOAL_KEY, POSITION_KEY, GoalGrid, GoalPolicy, team_observation
-from uav_torchrl.objectives import get_loss_entry
-from uav_torchrl.training.phases import RunCounters, positive_int
-from uav_torchrl.training.ppo import (
-    assign_credit, make_team_actor, non_negative, team_collector, team_policy, team_setup, train_team, validate_team,
-)
-from uav_torchrl.training.replay import replay_transforms
+from uav_torchrl.algorithms.base import non_negative, positive_int
+from uav_torchrl.algorithms.replay import replay_transforms
+from uav_torchrl.algorithms.team import TeamLearner, assign_credit, make_team_optimizer
+from uav_torchrl.envs.goals import GOAL_KEY, POSITION_KEY, GoalGrid, team_observation
+from uav_torchrl.models.team import make_team_actor
 
 ACTION_VALUE_KEY = ("agents", "action_value")
 CHOSEN_VALUE_KEY = ("agents", "chosen_action_value")
@@ -137,43 +133,51 @@ class CompactTeam(Transform):
         return td
 
 
-# ------------------------------------------------------------------ set-up
-def validate_goal_dqn(cfg: DictConfig) -> None:
-    """ppo.validate_team, then the DQN's own loss settings (one-line ValueErrors naming the key)."""
-    validate_team(cfg)
-    for key in ("batch_size", "buffer_size", "updates_per_batch"):
-        positive_int(f"loss.{key}", cfg.loss[key])
-    non_negative(cfg, "gamma", "tau", "q_scale", "eps_init", "eps_end", "annealing_fraction")
-    for key in ("eps_init", "eps_end", "tau"):
-        if cfg.loss[key] > 1:
-            raise ValueError(f"loss.{key}={cfg.loss[key]!r}: must be in [0, 1]")
+# ------------------------------------------------------------------ the learner
+def make_goal_dqn_loss(qvalue, *, gamma: float, loss_function: str = "l2", **_: Any) -> LossModule:
+    """DQNLoss on each UAV's Q-value of its goal (GoalQValue), a target network, TD(0) per UAV:
+    ("agents", "reward") [B, K, 1] with ("agents", "done" / "terminated") of the same shape; gamma per decision."""
+    loss = DQNLoss(qvalue, loss_function=loss_function, delay_value=True, action_space="categorical")
+    agent = lambda name: ("agents", name)  # noqa: E731
+    loss.set_keys(action=agent("goal"), action_value=agent("action_value"), value=agent("chosen_action_value"),
+                  reward=agent("reward"), done=agent("done"), terminated=agent("terminated"))
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=float(gamma))
+    return loss
 
 
-@dataclass
-class GoalDQNParts:
-    """Everything build_goal_dqn makes (TorchRL parts); the fields and methods ppo.train_team uses
-    (see ppo.PPOParts), plus the DQN's own."""
+class GoalDQN(TeamLearner):
+    """DQN over goal actions (module docstring)."""
 
-    env_config: Any
-    eval_config: Any
-    settings: dict
-    env: TransformedEnv
-    actor: ProbabilisticActor
-    explorer: EpsilonGreedyGoals
-    collector: Collector
-    rb: TensorDictReplayBuffer
-    loss: DQNLoss
-    target_updater: SoftUpdate
-    optimizer: torch.optim.Optimizer
-    policy: GoalPolicy
-    model_record: dict
-    plans: dict
-    total_frames: int
+    @staticmethod
+    def validate(cfg: DictConfig) -> None:
+        TeamLearner.validate(cfg)
+        for key in ("batch_size", "buffer_size", "updates_per_batch"):
+            positive_int(f"loss.{key}", cfg.loss[key])
+        for key in ("gamma", "tau", "q_scale", "eps_init", "eps_end", "annealing_fraction"):
+            non_negative(f"loss.{key}", cfg.loss[key])
+        for key in ("eps_init", "eps_end", "tau"):
+            if cfg.loss[key] > 1:
+                raise ValueError(f"loss.{key}={cfg.loss[key]!r}: must be in [0, 1]")
 
-    def learn(self, data, cfg: DictConfig, counters: RunCounters) -> dict:
+    def __init__(self, cfg: DictConfig, run_dir: str) -> None:
+        self.setup(cfg, run_dir)
+        device, lc = cfg.device, cfg.loss
+        self.actor = make_team_actor(self.settings, log_prob=False).to(device)
+        self.explorer = EpsilonGreedyGoals(self.actor, float(lc.eps_init))
+        self.make_collector(self.explorer)
+        self.rb = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(int(lc.buffer_size), device=device), batch_size=int(lc.batch_size),
+            transform=replay_transforms(1, float(lc.gamma), CompactTeam(self.env.transform.grid)),
+            generator=torch.Generator().manual_seed(int(cfg.seed)))
+        self.loss = make_goal_dqn_loss(GoalQValue(self.actor, float(lc.q_scale)), **lc)
+        self.target_updater = SoftUpdate(self.loss, tau=float(lc.tau))
+        self.optimizer = make_team_optimizer(cfg, self.actor.parameters())
+        self.title = f"team navigator (DQN, goal actions), K={self.env_config.num_uavs}"
+
+    def learn(self, data, counters) -> dict[str, float]:
         """Store the batch's decisions, then loss.updates_per_batch DQN steps; anneal epsilon."""
-        c = cfg.loss
-        assign_credit(data, cfg.model.get("credit", "marginal"))
+        c = self.cfg.loss
+        assign_credit(data, self.credit)
         with timeit("buffer_extend"):
             self.rb.extend(data)
         losses, grad = [], float("nan")
@@ -184,49 +188,26 @@ class GoalDQNParts:
                 loss = self.loss(sample)["loss"]
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                grad = float(torch.nn.utils.clip_grad_norm_(self.loss.parameters(), float(cfg.optim.max_grad_norm)))
+                grad = float(torch.nn.utils.clip_grad_norm_(self.loss.parameters(), float(self.cfg.optim.max_grad_norm)))
                 self.optimizer.step()
                 self.target_updater.step()
             losses.append(float(loss.detach()))
             counters.updates += 1
         terms = {"loss": sum(losses) / len(losses), "grad_norm": grad, "epsilon": self.explorer.epsilon}
         self.explorer.epsilon = epsilon_at(counters.frames, self.total_frames, c.eps_init, c.eps_end, c.annealing_fraction)
-        return terms
+        return self.batch_metrics(data, terms, counters)
 
-    def state(self) -> dict:
-        """What checkpoint.pt holds beyond the run record and counters (the replay buffer is not
-        saved: a resumed run refills it)."""
-        return {"model": self.actor.state_dict(), "loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict()}
+    def state(self) -> dict[str, Any]:
+        """The weights, the loss (target network), the optimizer, the env's state and the replay buffer."""
+        return {"model": self.actor.state_dict(), "loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "replay": self.rb.state_dict(), "replay_rng": self.rb._rng.get_state(), **self.env_state()}
 
-    def restore(self, resume: dict) -> None:
-        self.actor.load_state_dict(resume["model"])
-        self.loss.load_state_dict(resume["loss"])
-        self.optimizer.load_state_dict(resume["optimizer"])
-        torch.set_rng_state(resume["rng"]["torch"])
-        c = resume["cfg"]["loss"]
-        self.explorer.epsilon = epsilon_at(resume["frames"], self.total_frames, c["eps_init"], c["eps_end"],
-                                           c["annealing_fraction"])
-
-
-def build_goal_dqn(cfg: DictConfig, run_dir: str) -> GoalDQNParts:
-    """The decision env, the team actor as a Q-network, the explorer, collector, buffer, DQNLoss, target updater."""
-    t, device, lc = team_setup(cfg), cfg.device, cfg.loss
-    env_config, eval_config, settings, plans, env = t.env_config, t.eval_config, t.settings, t.plans, t.env
-    actor = make_team_actor(settings, log_prob=False).to(device)
-    explorer = EpsilonGreedyGoals(actor, float(lc.eps_init))
-    collector = team_collector(t, explorer, cfg)
-    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(int(lc.buffer_size), device=device), batch_size=int(lc.batch_size),
-                                transform=replay_transforms(1, float(lc.gamma), CompactTeam(env.transform.grid)),
-                                generator=torch.Generator().manual_seed(int(cfg.seed)))
-    loss = get_loss_entry(lc.name).build(GoalQValue(actor, float(lc.q_scale)), **lc)
-    optimizer = torch.optim.Adam(actor.parameters(), lr=float(cfg.optim.lr))
-    return GoalDQNParts(env_config, eval_config, settings, env, actor, explorer, collector, rb, loss,
-                        SoftUpdate(loss, tau=float(lc.tau)), optimizer,
-                        team_policy(actor, eval_config, settings, device, seed=int(cfg.eval.seed_offset)),
-                        {"name": "team", **settings}, plans, collector.total_frames * settings["decision_every"])
-
-
-def train_goal_dqn(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = None, progress: bool = True) -> dict:
-    """DQN over goal actions (module docstring), in the team navigator's loop."""
-    return train_team(cfg, run_dir, validate_goal_dqn, build_goal_dqn, "DQN", stop_after_batches=stop_after_batches,
-                      progress=progress)
+    def restore(self, ckpt: dict[str, Any]) -> None:
+        self.actor.load_state_dict(ckpt["model"])
+        self.loss.load_state_dict(ckpt["loss"])
+        self.optimizer.load_state_dict(ckpt["optimizer"])
+        self.rb.load_state_dict(ckpt["replay"])
+        self.rb._rng.set_state(ckpt["replay_rng"])
+        self.restore_env_state(ckpt)
+        c = self.cfg.loss
+        self.explorer.epsilon = epsilon_at(ckpt["frames"], self.total_frames, c.eps_init, c.eps_end, c.annealing_fraction)
