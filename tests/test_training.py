@@ -16,7 +16,7 @@ from torchrl.objectives import SoftUpdate
 from uav_torchrl.baselines import RandomPolicy
 from uav_torchrl.envs import UAVNavigationEnv
 from uav_torchrl.evaluation import evaluate_policy
-from uav_torchrl.objectives import LossEntry, get_loss_entry
+from uav_torchrl.objectives import get_loss_entry
 from uav_torchrl.algorithms.parts import (
     BUFFER_KEYS,
     make_buffer,

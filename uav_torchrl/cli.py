@@ -66,7 +66,7 @@ def error_line(exc: BaseException) -> str:
         parts.append(str(cause))
     if isinstance(exc, FileNotFoundError) and exc.filename and str(exc.filename) not in parts[0]:
         parts = [f"{exc.strerror or 'no such file'}: {exc.filename}"]
-    text = "; ".join(p.strip() for p in parts if p.strip())
+    text = "; ".join(p.strip() for p in parts if p.strip()).split("Config search path:")[0]  # Hydra's appendix
     return "error: " + " ".join(line.strip() for line in text.splitlines() if line.strip())
 
 

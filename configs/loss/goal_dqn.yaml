@@ -1,4 +1,4 @@
-# DQN over goal actions (training/goal_dqn.py), the comparison to MAPPO: model=team loss=goal_dqn.
+# DQN over goal actions (algorithms/goal_dqn.py), the comparison to MAPPO: model=team loss=goal_dqn.
 # Each UAV's Q over its goals is q_scale x the team decoding's logits given the UAVs before it;
 # time steps are decisions (model.decision_every slots each), so gamma is per decision.
 name: goal_dqn

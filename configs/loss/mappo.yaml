@@ -1,4 +1,4 @@
-# MAPPO over goal actions (training/ppo.py): ClipPPOLoss + GAE, per-UAV advantages from a centralised critic.
+# MAPPO over goal actions (algorithms/mappo.py): ClipPPOLoss + GAE, per-UAV advantages from a centralised critic.
 # Used with model=team (the team navigator); time steps are decisions (model.decision_every slots each).
 name: mappo
 gamma: 0.99              # per decision (20 decisions per 200-slot episode)

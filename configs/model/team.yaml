@@ -1,5 +1,5 @@
 # @package _global_
-# The team navigator (models/team.py, envs/goals.py, training/ppo.py): each UAV is given a goal, a
+# The team navigator (models/team.py, envs/goals.py, algorithms/mappo.py): each UAV is given a goal, a
 # target cell of the hall or "stay", flown along the zone graph's shortest path; the UAVs see each other
 # (self-attention) and the hall (cross-attention to its cells) and point at their cells, decoded one
 # after another (a cell taken is masked for the next UAVs, each sees the coverage its cells would add
@@ -22,7 +22,7 @@ model:
   kept_goals: true         # each UAV's coverage gain also counts the goals that the UAVs decoded after it keep flying
   credit: marginal         # each UAV's reward: its marginal coverage (difference reward), or team (the team's, shared)
 
-warm_start:                # imitate a planner's targets before PPO (training/imitation.py)
+warm_start:                # imitate a planner's targets before PPO (algorithms/imitation.py)
   planner: greedy          # greedy: each UAV in rank order takes the cell that raises the GA's fitness most; ga: the breeder GA's
   decisions: 0             # labelled decisions (0: no warm start; measured lower, docs/team.md): e.g. 1536 = the first 3 decisions of 512 planned episodes
   epochs: 40
@@ -51,3 +51,6 @@ eval:                      # validation seeds (400000 + i), keep the best; test:
 
 checkpoint:
   every_frames: 16000
+
+logger:
+  exp_name: team_${loss.name}_s${seed}   # the W&B / CSV run name: team_mappo_s0, team_goal_dqn_s0

@@ -81,6 +81,13 @@ def positive_int(name: str, value: Any) -> int:
     return value
 
 
+def positive_number(name: str, value: Any) -> float:
+    """``value`` if it is a number > 0, else a one-line ValueError naming ``name``."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
+        raise ValueError(f"{name}={value!r}: must be a number > 0")
+    return float(value)
+
+
 def non_negative(name: str, value: Any) -> float:
     """``value`` if it is a number >= 0, else a one-line ValueError naming ``name``."""
     if not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:

@@ -23,7 +23,7 @@ from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import DDPGLoss, SoftUpdate
 
 from uav_torchrl.algorithms import parts as P
-from uav_torchrl.algorithms.base import Learner, checkpoint_dir, positive_int
+from uav_torchrl.algorithms.base import Learner, checkpoint_dir, positive_int, positive_number
 from uav_torchrl.checkpoint import load_checkpoint
 from uav_torchrl.models.ec3 import ACTION_KEY, make_ec3_actor, make_ec3_critic, wrap_action
 from uav_torchrl.policies import EC3_ALGORITHM
@@ -66,6 +66,9 @@ class DDPG(Learner):
             raise ValueError(f"env.action_mode={config.action_mode!r}: DRL-EC3 needs 'continuous'")
         positive_int("buffer.size", cfg.buffer.size)
         positive_int("buffer.batch_size", cfg.buffer.batch_size)
+        positive_int("optim.num_updates", cfg.optim.num_updates)
+        for key in ("actor_lr", "critic_lr"):
+            positive_number(f"optim.{key}", cfg.optim[key])
         if not 0 < cfg.loss.gamma <= 1 or not 0 < cfg.loss.tau <= 1:
             raise ValueError(f"loss.gamma={cfg.loss.gamma}, loss.tau={cfg.loss.tau}: both must lie in (0, 1]")
         if cfg.get("resume") and (algorithm := load_checkpoint(cfg.resume).get("algorithm")) != EC3_ALGORITHM:

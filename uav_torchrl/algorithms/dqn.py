@@ -23,7 +23,7 @@ from torchrl._utils import timeit
 from torchrl.objectives import SoftUpdate
 
 from uav_torchrl.algorithms import parts as P
-from uav_torchrl.algorithms.base import Learner, checkpoint_dir, positive_int
+from uav_torchrl.algorithms.base import Learner, checkpoint_dir, positive_int, positive_number
 from uav_torchrl.algorithms.replay import replay_transforms
 from uav_torchrl.algorithms.replay_io import FILENAME as REPLAY_FILE, load_replay_buffer, save_replay_buffer
 from uav_torchrl.models.builders import action_mask_key, make_actor, make_qnet, model_name, model_record
@@ -78,6 +78,8 @@ class DQN(Learner):
         positive_int("buffer.batch_size", cfg.buffer.batch_size)
         if not isinstance(cfg.optim.num_updates, int) or cfg.optim.num_updates < 0:
             raise ValueError(f"optim.num_updates={cfg.optim.num_updates!r}: must be an integer >= 0")
+        for key in ("lr", "max_grad_norm"):
+            positive_number(f"optim.{key}", cfg.optim[key])
         if cfg.optim.name not in OPTIMIZERS:
             raise ValueError(f"optim.name={cfg.optim.name!r}: unknown; available: {', '.join(OPTIMIZERS)}")
         lr_end = cfg.optim.get("lr_end")

@@ -35,10 +35,13 @@ def make_ppo_loss(actor, critic, *, clip_epsilon: float, entropy_coef: float, cr
     agent = lambda name: ("agents", name)  # noqa: E731
     loss = ClipPPOLoss(actor, critic, clip_epsilon=float(clip_epsilon), entropy_coeff=float(entropy_coef),
                        critic_coeff=float(critic_coef), loss_critic_type="smooth_l1", normalize_advantage=True,
-                       normalize_advantage_exclude_dims=(-2,))  # per-UAV advantages normalised over the batch
+                       # the advantages [N, K, 1] standardised over scenarios and UAVs together (the excluded
+                       # dim is the size-1 value dim: naming it tells TorchRL the extra dims are meant)
+                       normalize_advantage_exclude_dims=(-1,))
     keys = dict(advantage=agent("advantage"), value_target=agent("value_target"), value=agent("state_value"))
     loss.set_keys(action=agent("goal"), sample_log_prob=agent("goal_log_prob"), **keys)
-    gae = GAE(gamma=float(gamma), lmbda=float(lmbda), value_network=critic, average_gae=False)
+    # deactivate_vmap: the critic's attention has no vmap batching rule on the CPU (a warning, and slower)
+    gae = GAE(gamma=float(gamma), lmbda=float(lmbda), value_network=critic, average_gae=False, deactivate_vmap=True)
     gae.set_keys(reward=agent("reward"), done=agent("done"), terminated=agent("terminated"), **keys)
     return loss, gae
 

@@ -11,7 +11,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector
 
 from uav_torchrl.algorithms import parts as P
-from uav_torchrl.algorithms.base import Learner, positive_int
+from uav_torchrl.algorithms.base import Learner, positive_int, positive_number
 from uav_torchrl.models.team import TEAM_DEFAULTS, team_settings
 from uav_torchrl.policies import team_policy
 
@@ -69,8 +69,8 @@ class TeamLearner(Learner):
             raise ValueError(f"model.decision_every={s['decision_every']}: must divide env.episode_steps={steps}")
         if cfg.optim.name not in ("adam", "sgd"):
             raise ValueError(f"optim.name={cfg.optim.name!r}: unknown; available: adam, sgd")
-        if not isinstance(cfg.optim.lr, (int, float)) or isinstance(cfg.optim.lr, bool) or cfg.optim.lr <= 0:
-            raise ValueError(f"optim.lr={cfg.optim.lr!r}: must be a number > 0")
+        for key in ("lr", "max_grad_norm"):
+            positive_number(f"optim.{key}", cfg.optim[key])
 
     def setup(self, cfg: DictConfig, run_dir: str) -> None:
         """The env configs, the team settings, the plan mix and the decision env of cfg."""

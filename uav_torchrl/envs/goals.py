@@ -40,13 +40,11 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Bounded, Categorical, Unbounded
 from torchrl.envs import Transform
 
 from uav_torchrl.envs.config import UAVEnvConfig
 from uav_torchrl.envs.link_map import zone_link_probability
-from uav_torchrl.envs.uav_env import fresh_episode
 from uav_torchrl.world import covered_zones
 from uav_torchrl.world.coverage import CoverageTable
 from uav_torchrl.world.geodesic import UNREACHABLE

@@ -29,8 +29,8 @@ from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
 from uav_torchrl.jsonio import dump_json
-from uav_torchrl.algorithms.base import checkpoint_dir, positive_int  # noqa: F401 (checkpoint_dir: re-exported)
-from uav_torchrl.algorithms.parts import make_env_config
+from uav_torchrl.algorithms.base import checkpoint_dir, positive_int  # noqa: F401 (checkpoint_dir: for the recipes)
+from uav_torchrl.cli import checked_env_config
 from uav_torchrl.evaluation import evaluate_policy
 from uav_torchrl.checkpoint import FORMAT, load_checkpoint, save_checkpoint
 from uav_torchrl.training.sweeps import sweep_name
@@ -42,7 +42,7 @@ CHECKPOINT_FILE, BEST_FILE, VERSIONS_FILE, WANDB_ID_FILE = "checkpoint.pt", "bes
 def validate_common(cfg: DictConfig) -> None:
     """The checks every loop shares (env, collector, eval, checkpoint, logger, device): a bad
     value raises a one-line ValueError naming the key, before anything is written."""
-    make_env_config(cfg.env)  # UAVEnvConfig validates every field
+    checked_env_config(OmegaConf.to_container(cfg.env, resolve=True))  # every field, and the floor plan loads
     c = cfg.collector
     num_envs = positive_int("collector.num_envs", c.num_envs)
     fpb = positive_int("collector.frames_per_batch", c.frames_per_batch)

@@ -18,6 +18,8 @@ module with a ``Learner`` class (algorithms/base.py); this loop drives all of th
 
 from __future__ import annotations
 
+import logging
+import os
 import time
 
 import torch
@@ -38,6 +40,21 @@ POSTFIX = {"train/coverage": "cov", "train/epsilon": "eps", "train/entropy": "en
            "eval/coverage_score": "eval_cov"}
 
 
+def log_libraries_to(run_dir: str):
+    """TorchRL's INFO lines go to run_dir/run.log instead of the screen; returns the undo."""
+    torchrl_log = logging.getLogger("torchrl")
+    saved = torchrl_log.handlers[:], torchrl_log.propagate
+    handler = logging.FileHandler(os.path.join(run_dir, "run.log"))
+    handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+    torchrl_log.handlers, torchrl_log.propagate = [handler], False
+
+    def undo() -> None:
+        handler.close()
+        torchrl_log.handlers, torchrl_log.propagate = saved
+
+    return undo
+
+
 def validate_config(cfg: DictConfig):
     """The learner class of cfg after every check (common, the learner's own, unread keys): one-line ValueErrors."""
     cls = learner_class(cfg.loss.name)
@@ -55,9 +72,10 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
     """
     cls = validate_config(cfg)
     stop = StopSignals()  # from here on a SIGINT / SIGTERM ends in a checkpoint, even before the first batch
-    learner, bar, quiet_bar = None, None, None
+    learner, bar, quiet_bar, library_log = None, None, None, None
     try:
         resume = start_run(cfg, run_dir)
+        library_log = log_libraries_to(run_dir)
         learner = cls(cfg, run_dir)
         counters = RunCounters.resumed(resume)
         if resume is not None:
@@ -130,6 +148,8 @@ def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = Non
         stop.restore()
         raise
     finally:
+        if library_log is not None:
+            library_log()
         for b in (bar, quiet_bar):
             if b is not None:
                 b.close()
