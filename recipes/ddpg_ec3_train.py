@@ -8,22 +8,7 @@ A SIGTERM / SIGINT writes the checkpoint and exits 143 / 130 (resume=RUN continu
 Writes config.yaml, versions.json, checkpoint.pt, metrics.json, learning_curve.png and wandb/ into the run folder.
 """
 
-from __future__ import annotations
-
-import hydra
-from omegaconf import DictConfig
-
-from uav_torchrl.cli import run_or_exit
-from uav_torchrl.training import register_configs
-from uav_torchrl.training.recipe import run_training
-
-register_configs()
-
-
-@hydra.main(config_path="../configs", config_name="ddpg_ec3_train", version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    run_training(cfg)
-
+from uav_torchrl.training.recipe import main
 
 if __name__ == "__main__":
-    run_or_exit(main)
+    main("ddpg_ec3_train")

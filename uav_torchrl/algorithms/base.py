@@ -25,7 +25,8 @@ import os
 from typing import Any, ClassVar
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 
 class Learner:
@@ -98,3 +99,14 @@ def non_negative(name: str, value: Any) -> float:
 def checkpoint_dir(path: str) -> str:
     """The run folder of a ``resume=`` path (a run folder or a checkpoint.pt in it)."""
     return path if os.path.isdir(path) else os.path.dirname(os.path.abspath(path))
+
+
+def check_section(cfg: DictConfig, key: str, schema: type) -> None:
+    """cfg's section ``key`` against the dataclass ``schema`` (its fields, their types; the defaults are
+    the shipped config's, tests/test_runner.py checks): an unknown key or a value of the wrong type is
+    a one-line ValueError naming it."""
+    try:
+        OmegaConf.merge(OmegaConf.structured(schema), OmegaConf.select(cfg, key))
+    except OmegaConfBaseException as exc:
+        detail = str(exc).splitlines()[0].replace(f"'{schema.__name__}'", f"{key} (a {schema.__name__})")
+        raise ValueError(f"{key}: {detail}") from None
