@@ -8,7 +8,10 @@ A SIGTERM / SIGINT writes the checkpoint and exits 143 / 130 (resume=RUN continu
 Writes config.yaml, versions.json, checkpoint.pt, metrics.json, learning_curve.png and wandb/ into the run folder.
 """
 
-from uav_torchrl.training.recipe import main
+from uav_torchrl.cli import run_or_exit
+from uav_torchrl.training.recipe import hydra_main
+
+main = hydra_main("ddpg_ec3_train")
 
 if __name__ == "__main__":
-    main("ddpg_ec3_train")
+    run_or_exit(main)

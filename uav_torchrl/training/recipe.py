@@ -3,7 +3,7 @@
 ``run_training(cfg)``: resume=PATH continues that run in its own folder with its saved config (only the
 settings phases.RESUME_MAY_CHANGE may differ); a bad input is one line on stderr and exit code 2 before
 anything is written; SIGTERM / SIGINT end with 143 / 130 after the checkpoint; the run's closing line
-names its folder. ``main(config_name)`` is the whole recipe (Hydra's own errors one line too).
+names its folder. ``hydra_main(config_name)`` is the recipe's whole main.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from uav_torchrl.cli import exit_on, input_errors, run_or_exit
+from uav_torchrl.cli import exit_on, input_errors
 from uav_torchrl.training.hydra_configs import register_configs
 from uav_torchrl.training.phases import SIGNAL_EXIT_CODES, checkpoint_dir, resume_config
 from uav_torchrl.training.runner import train
@@ -47,8 +47,8 @@ def run_training(cfg: DictConfig) -> dict:
 CONFIGS = str(Path(__file__).resolve().parents[2] / "configs")
 
 
-def main(config_name: str) -> None:
-    """The recipe of configs/<config_name>.yaml: Hydra's command line, then ``run_training``."""
+def hydra_main(config_name: str):
+    """The recipe's main of configs/<config_name>.yaml: Hydra's command line, then ``run_training``
+    (run it as ``cli.run_or_exit(main)``, so Hydra's own errors are one line too)."""
     register_configs()
-    app = hydra.main(config_path=CONFIGS, config_name=config_name, version_base="1.3")(run_training)
-    run_or_exit(app)
+    return hydra.main(config_path=CONFIGS, config_name=config_name, version_base="1.3")(run_training)
