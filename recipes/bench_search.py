@@ -58,7 +58,7 @@ def run(args, m: int, threads: int, batch: int) -> dict:
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-    from uav_torchrl.training import load_policy
+    from uav_torchrl.policies import load_policy
 
     torch.set_num_threads(threads)
     config = UAVEnvConfig.paper()

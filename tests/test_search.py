@@ -7,11 +7,13 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-from uav_torchrl.envs.goals import GoalPolicy, TeamTracker, goal_grid, goal_moves
+from uav_torchrl.envs.goals import TeamTracker, goal_grid, goal_moves
 from uav_torchrl.envs.streams import ScenarioStreams
-from uav_torchrl.search import Rollouts, SearchPolicy, check_search, roll_out
-from uav_torchrl.training.checkpoint import FORMAT, load_policy, save_checkpoint
-from uav_torchrl.training.ppo import TEAM_DEFAULTS, fresh_team_actor, make_team_actor
+from uav_torchrl.policies import GoalPolicy, SearchPolicy
+from uav_torchrl.search import Rollouts, check_search, roll_out
+from uav_torchrl.checkpoint import FORMAT, save_checkpoint
+from uav_torchrl.policies import load_policy
+from uav_torchrl.models.team import TEAM_DEFAULTS, fresh_team_actor, make_team_actor
 
 CONFIG = UAVEnvConfig.paper(num_uavs=16, num_antennas=16, episode_steps=40, speed_kmh=36.0)
 SETTINGS = {**TEAM_DEFAULTS, "dim": 16, "conv_channels": 4, "cell_stride": 4, "kept_goals": True, "decision_every": 10}

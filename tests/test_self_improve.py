@@ -8,7 +8,9 @@ from hydra import compose, initialize_config_dir
 from pathlib import Path
 
 from uav_torchrl.algorithms import ALGORITHMS
-from uav_torchrl.algorithms.self_improve import SelfImprove, validate, winner_losses
+from uav_torchrl.algorithms.self_improve import SelfImprove, winner_losses
+
+validate = SelfImprove.validate
 
 TINY = ["model=team", "loss=self_improve", "collector.num_envs=2", "collector.total_frames=160", "env.num_uavs=16",
         "env.num_antennas=16", "env.episode_steps=40", "model.dim=16", "model.conv_channels=4", "model.cell_stride=4",
@@ -39,7 +41,8 @@ def test_collect_plays_the_winners_and_learn_puts_a_winner_first(tmp_path):
     scores, winner = data["scores"], data["winner"]
     assert torch.equal(scores.gather(1, winner[:, None])[:, 0], scores.amax(-1))  # the winner is the best scored
     metrics = learner.learn(data, None)
-    assert set(metrics) == {"train/winner_nll", "train/listwise", "train/search_gain", "train/winner_is_greedy"}
+    assert set(metrics) == {"train/winner_nll", "train/listwise", "train/search_gain", "train/winner_is_greedy",
+                            "train/episode_coverage_score"}
     assert metrics["train/search_gain"] >= 0.0
     # trained on one decision whose winner is not the greedy candidate, the decoding comes to prefer it
     one = data[:1].clone()

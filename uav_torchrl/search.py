@@ -7,13 +7,15 @@ episode's end, the team deciding greedily again every ``decision_every`` slots
 (``continuation="greedy"``) or keeping the candidate's goals (``"hold"``); with ``horizon=h`` a
 rollout stops after h decisions and the coverage rate of its last decision is held to the end (a
 value of the plan). All candidates of all scenarios run in one batched env of B x M scenarios. The
-candidate with the highest final coverage score is played. M = 1 is the network alone.
+candidate with the highest final coverage score is played. M = 1 is the network alone. The policy
+on the plain env is ``policies.SearchPolicy`` (``load_policy(path, env, search=M)``); this module
+holds the parts (candidates, rollouts), which the self-improvement learner uses too.
 
 The copies are built from what the policy sees (positions, distance, time, coverage counts, plan),
 not from the real env: rollouts do not peek at the scenario's future fading. Each real scenario's
 candidates share one fresh random stream (``rng="scenario"``): they are compared on the same draws.
-``best_of`` scores candidates of the same kind from an env's exact state instead (``fork``), for
-training on the env's own scenarios (``algorithms/self_improve.py``).
+(``UAVNavigationEnv.fork`` copies a scenario exactly, fading streams included, where the env itself
+is at hand.)
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import torch
 from tensordict import TensorDict
 
 from uav_torchrl.envs import UAVNavigationEnv
-from uav_torchrl.envs.goals import GOAL_KEY, GoalPolicy, TeamTracker, _key, goal_moves, team_observation
+from uav_torchrl.envs.goals import TeamTracker, _key, goal_moves, team_observation
 from uav_torchrl.envs.streams import ScenarioStreams, mix64
 from uav_torchrl.world import covered_zones
 
@@ -168,40 +170,3 @@ class Rollouts:
         copy = TeamTracker(self.grid, index.numel(), pos.shape[1], pos.device, torch.Generator().manual_seed(0))
         copy.copy_from(tracker, index)
         return env, copy
-
-
-class SearchPolicy(GoalPolicy):
-    """The team navigator with per-decision search (module docstring) as a move policy of the plain env.
-
-    actor: the team ProbabilisticActor; env: a template of the env it will fly (its config, and its
-    pool for generated plans); num_candidates = M (1: the network alone, as GoalPolicy)."""
-
-    def __init__(self, actor, env, decision_every: int = 10, cell_stride: int = 2, seed: int = 0, *,
-                 num_candidates: int = 16, temperature: float = 0.1, continuation: str = "hold",
-                 horizon: int | None = None, replans: int | None = None) -> None:
-        check_search(num_candidates, temperature, continuation, horizon, replans)
-        super().__init__(actor, env, decision_every, cell_stride, seed)
-        self.num_candidates, self.temperature = int(num_candidates), float(temperature)
-        self.continuation, self.horizon, self.replans = continuation, horizon, replans
-        self.rollouts = Rollouts(env.config, self.grid, env)
-        self.last_scores: torch.Tensor | None = None  # [B, M] of the last decision (for inspection)
-        self.last_candidates: torch.Tensor | None = None  # [B, M, K]
-        self.counts = {"rollouts": 0, "rollout_slots": 0}  # candidates rolled out, scenario-slots simulated
-
-    def choose(self, sub, td) -> torch.Tensor:
-        if self.num_candidates == 1:
-            return super().choose(sub, td)
-        b, m = sub.batch_size[0], self.num_candidates
-        if bool((self.tracker.steps != self.tracker.steps[0]).any()):
-            raise ValueError("SearchPolicy: the scenarios of a batch must be at the same slot of their episodes")
-        goals = candidates(self.goal_policy, sub, m, self.temperature)  # [B, M, K]
-        index = torch.arange(b, device=goals.device).repeat_interleave(m)
-        key = mix64(torch.randint(0, 2**62, (b,), generator=self._rng)).to(goals.device)
-        env, tracker = self.rollouts.copy_in(self.tracker, td, index, key[index])
-        start = float(tracker.steps[0])
-        scores = roll_out(env, tracker, goals.reshape(b * m, -1), self.goal_policy, self.decision_every,
-                          self.continuation, self.horizon, self.replans).reshape(b, m)
-        self.counts["rollouts"] += b * m
-        self.counts["rollout_slots"] += b * m * int(float(tracker.steps[0]) - start)
-        self.last_scores, self.last_candidates = scores, goals
-        return goals[torch.arange(b, device=goals.device), scores.argmax(-1)]

@@ -4,6 +4,7 @@ name: self_improve
 candidates: 16           # joint goals per decision: the greedy decoding + 15 tempered draws of the decoder
 temperature: 0.1         # each UAV samples its conditional logits / temperature (0.1 = logits x 10)
 continuation: hold       # rollouts keep the candidate's goals (greedy: the network decides again every decision)
+replans: null            # continuation=greedy: re-decisions per rollout before the goals are kept (null: all)
 horizon: null            # decisions per rollout (null: to the episode's end)
 buffer_decisions: 320    # searched decisions kept (TorchRL replay buffer): 16 scenarios x 20 decisions
 minibatch_size: 8        # decisions per gradient step

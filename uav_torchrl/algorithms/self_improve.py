@@ -11,13 +11,16 @@ Rounds of (expert iteration; Pirnay & Grimm 2024, arXiv 2403.15180; Anthony et a
              against the winner. The next round searches with the improved network.
 A value of joint plans (to cut rollouts at a horizon) is not built yet: rollouts run to the end.
 
-The class follows the one runner's learner interface (env_config, eval_config, policy, weights,
-model_record, frames_per_batch, total_frames, collect, learn, state, restore, close); the module's
-``validate(cfg)`` raises one-line ValueErrors. The checkpoint records ``init_seed``, so
-``load_policy(path, env, weights="fresh")`` rebuilds the untrained network.
+A ``TeamLearner`` (algorithms/team.py) that training/runner.py drives; the checkpoint records
+``init_seed``, so ``load_policy(path, env, weights="fresh")`` rebuilds the untrained network. Resume
+restores the network, the optimiser and the env's and search's random states; the buffer is not
+saved (hundreds of MB at K = 32): a resumed run refills it.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Optional
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -25,37 +28,32 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler
 
+from uav_torchrl.algorithms.base import check_section
+from uav_torchrl.algorithms.team import TEAM_KEYS, TRACKER_FIELDS, TeamLearner, make_team_optimizer
 from uav_torchrl.envs.goals import GOAL_KEY
-from uav_torchrl.search import Rollouts, candidates, check_search, roll_out
 from uav_torchrl.envs.streams import mix64
-from uav_torchrl.training import builders as B
-from uav_torchrl.training.ppo import fresh_team_actor, make_team_env, team_policy, team_settings
+from uav_torchrl.models.team import fresh_team_actor
+from uav_torchrl.policies import team_policy
+from uav_torchrl.search import Rollouts, candidates, check_search, roll_out
 
 DIST_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask"),
              ("agents", "current_goal"), ("agents", "rank"), "team_window"]
-DEFAULTS = {"candidates": 16, "temperature": 0.1, "continuation": "hold", "horizon": None, "buffer_decisions": 320,
-            "minibatch_size": 8, "updates_per_batch": 8, "rank_coef": 1.0}
 
 
-def options(cfg: DictConfig) -> dict:
-    """cfg.loss's self-improvement options with their defaults (configs/loss/self_improve.yaml)."""
-    loss = OmegaConf.to_container(cfg.loss, resolve=True)
-    return {k: loss.get(k, v) for k, v in DEFAULTS.items()}
+@dataclass
+class SelfImproveLossConfig:
+    """configs/loss/self_improve.yaml."""
 
-
-def validate(cfg: DictConfig) -> None:
-    """One-line ValueErrors for a self-improvement config."""
-    if cfg.model.get("name") != "team":
-        raise ValueError(f"loss=self_improve trains the team navigator: set model=team (model.name={cfg.model.get('name')!r})")
-    o = options(cfg)
-    check_search(o["candidates"], o["temperature"], o["continuation"], o["horizon"])
-    if o["candidates"] < 2:
-        raise ValueError(f"loss.candidates={o['candidates']}: self-improvement needs at least 2 candidates per decision")
-    for key in ("buffer_decisions", "minibatch_size", "updates_per_batch"):
-        if not isinstance(o[key], int) or o[key] < 1:
-            raise ValueError(f"loss.{key}={o[key]!r}: must be an integer >= 1")
-    if not float(o["rank_coef"]) >= 0:
-        raise ValueError(f"loss.rank_coef={o['rank_coef']!r}: must be >= 0")
+    name: str = "self_improve"
+    candidates: int = 16
+    temperature: float = 0.1
+    continuation: str = "hold"
+    replans: Optional[int] = None
+    horizon: Optional[int] = None
+    buffer_decisions: int = 320
+    minibatch_size: int = 8
+    updates_per_batch: int = 8
+    rank_coef: float = 1.0
 
 
 def winner_losses(actor, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -72,32 +70,41 @@ def winner_losses(actor, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]
     return nll, listwise
 
 
-class SelfImprove:
-    """The learner of the module docstring, built as ``SelfImprove(cfg, run_dir)``."""
+class SelfImprove(TeamLearner):
+    """The learner of the module docstring (model=team loss=self_improve)."""
+
+    config_keys = TEAM_KEYS
+
+    @staticmethod
+    def validate(cfg: DictConfig) -> None:
+        TeamLearner.validate(cfg)
+        check_section(cfg, "loss", SelfImproveLossConfig)
+        o = cfg.loss
+        check_search(o.candidates, o.temperature, o.continuation, o.horizon, o.replans)
+        if o.candidates < 2:
+            raise ValueError(f"loss.candidates={o.candidates}: self-improvement needs at least 2 candidates per decision")
+        for key in ("buffer_decisions", "minibatch_size", "updates_per_batch"):
+            if not isinstance(o[key], int) or o[key] < 1:
+                raise ValueError(f"loss.{key}={o[key]!r}: must be an integer >= 1")
+        if not float(o.rank_coef) >= 0:
+            raise ValueError(f"loss.rank_coef={o.rank_coef!r}: must be >= 0")
 
     def __init__(self, cfg: DictConfig, run_dir: str) -> None:
-        validate(cfg)
-        self.cfg, self.run_dir, self.opts = cfg, run_dir, options(cfg)
-        self.env_config = B.make_env_config(cfg.env)
-        self.eval_config = self.env_config.replace(**dict(cfg.eval.get("env") or {}))
-        self.settings = team_settings(OmegaConf.to_container(cfg.model, resolve=True))
+        self.setup(cfg, run_dir)
+        self.opts = OmegaConf.to_container(cfg.loss, resolve=True)
         self.actor = fresh_team_actor(self.settings, int(cfg.seed)).to(cfg.device)
         self.weights = self.actor
-        self.model_record = {"name": "team", **self.settings, "init_seed": int(cfg.seed)}
-        curriculum = cfg.get("curriculum") or {}
-        plans = dict(fixed_plans=tuple(curriculum.get("fixed_plans", ()) or ()),
-                     fixed_plan_share=float(curriculum.get("fixed_plan_share", 0.0)))
-        self.env = make_team_env(self.env_config, int(cfg.collector.num_envs), int(cfg.seed), self.settings,
-                                 cfg.device, **plans)
+        self.model_record = {**self.model_record, "init_seed": int(cfg.seed)}
         self.transform = self.env.transform
         self.rollouts = Rollouts(self.env_config, self.transform.grid, self.env.base_env)
         self.policy = team_policy(self.actor, self.eval_config, self.settings, cfg.device, seed=int(cfg.eval.seed_offset))
         self.buffer = ReplayBuffer(storage=LazyTensorStorage(int(self.opts["buffer_decisions"])), sampler=RandomSampler(),
                                    batch_size=int(self.opts["minibatch_size"]))
-        self.optimizer = torch.optim.Adam(self.actor.parameters(), lr=float(cfg.optim.lr))
+        self.optimizer = make_team_optimizer(cfg, self.actor.parameters())
         self.frames_per_batch = int(cfg.collector.num_envs) * self.env_config.episode_steps
         self.total_frames = int(cfg.collector.total_frames)
         self._rng = torch.Generator().manual_seed(int(cfg.seed) + 1)
+        self.title = f"team navigator (self-improvement, search M={self.opts['candidates']}), K={self.env_config.num_uavs}"
 
     def search(self, td: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
         """(candidates [B, M, K], scores [B, M]) of the decision env's current decision."""
@@ -107,13 +114,14 @@ class SelfImprove:
         index = torch.arange(b).repeat_interleave(m)
         key = mix64(torch.randint(0, 2**62, (b,), generator=self._rng))
         env, tracker = self.rollouts.copy_in(self.transform.tracker, td, index, key[index])
-        scores = roll_out(env, tracker, goals.reshape(b * m, -1), self.actor, self.transform.decision_every,
-                          o["continuation"], o["horizon"]).reshape(b, m)
+        scores = roll_out(env, tracker, goals.reshape(b * m, -1), self.actor, self.every,
+                          o["continuation"], o["horizon"], o["replans"]).reshape(b, m)
         return goals, scores
 
     @torch.no_grad()
     def collect(self) -> tuple[TensorDict, int]:
-        """One searched episode of every training scenario: the decisions [B x D] and the frames."""
+        """One searched episode of every training scenario: the decisions [B x D] and the frames (B x T)."""
+        self.actor.eval()
         td = self.env.reset()
         records = []
         while True:
@@ -125,8 +133,8 @@ class SelfImprove:
             td = self.env.step(td.set(GOAL_KEY, goals[torch.arange(goals.shape[0]), winner]))["next"]
             if bool(td["done"].all()):
                 break
-        data = torch.stack(records, 1).reshape(-1)
-        return data, self.frames_per_batch
+        self._last_score = float(td["coverage_score"].mean())
+        return torch.stack(records, 1).reshape(-1), self.frames_per_batch
 
     def learn(self, data: TensorDict, counters) -> dict[str, float]:
         """Extend the buffer with the batch's decisions, then updates_per_batch gradient steps."""
@@ -139,28 +147,33 @@ class SelfImprove:
             loss = nll + float(o["rank_coef"]) * listwise
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), float(self.cfg.optim.get("max_grad_norm", 1.0)))
+            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), float(self.cfg.optim.max_grad_norm))
             self.optimizer.step()
             nlls.append(float(nll.detach()))
             lists.append(float(listwise.detach()))
         self.actor.eval()
+        if counters is not None:
+            counters.updates += int(o["updates_per_batch"])
         scores = data["scores"]
         return {"train/winner_nll": sum(nlls) / len(nlls), "train/listwise": sum(lists) / len(lists),
                 "train/search_gain": float((scores.amax(-1) - scores[:, 0]).mean()),
-                "train/winner_is_greedy": float((data["winner"] == 0).float().mean())}
+                "train/winner_is_greedy": float((data["winner"] == 0).float().mean()),
+                "train/episode_coverage_score": self._last_score}
 
-    def state(self) -> dict:
-        return {"optimizer": self.optimizer.state_dict(), "rng": self._rng.get_state(),
-                "transform_rng": self.transform._rng.get_state(), "env_rng": self.env.base_env._generator.get_state()}
+    def state(self) -> dict[str, Any]:
+        goals = self.transform
+        return {"model": self.actor.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "search_rng": self._rng.get_state(), "goal_rng": goals._rng.get_state(),
+                "env_rng": self.env.base_env._generator.get_state(),
+                "tracker": {f: getattr(goals.tracker, f).clone() for f in TRACKER_FIELDS}}
 
-    def restore(self, ckpt: dict) -> None:
+    def restore(self, ckpt: dict[str, Any]) -> None:
         self.actor.load_state_dict(ckpt["model"])
-        extra = ckpt.get("learner") or {}
-        if "optimizer" in extra:
-            self.optimizer.load_state_dict(extra["optimizer"])
-            self._rng.set_state(extra["rng"])
-            self.transform._rng.set_state(extra["transform_rng"])
-            self.env.base_env._generator.set_state(extra["env_rng"])
+        if "optimizer" in ckpt:
+            self.optimizer.load_state_dict(ckpt["optimizer"])
+            self._rng.set_state(ckpt["search_rng"])
+            self.transform._rng.set_state(ckpt["goal_rng"])
+            self.env.base_env._generator.set_state(ckpt["env_rng"])
 
     def close(self) -> None:
-        """Nothing to shut down: the env is stepped in this process."""
+        """Nothing to shut down: the decision env is stepped in this process."""

@@ -40,13 +40,11 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Bounded, Categorical, Unbounded
 from torchrl.envs import Transform
 
 from uav_torchrl.envs.config import UAVEnvConfig
 from uav_torchrl.envs.link_map import zone_link_probability
-from uav_torchrl.envs.uav_env import fresh_episode
 from uav_torchrl.world import covered_zones
 from uav_torchrl.world.coverage import CoverageTable
 from uav_torchrl.world.geodesic import UNREACHABLE
@@ -343,57 +341,3 @@ class GoalActions(Transform):
         td = self.parent.base_env.fork(target.parent.base_env, index)
         target.tracker.copy_from(self.tracker, index)
         return target._write_observation(td)
-
-
-class GoalPolicy(TensorDictModuleBase):
-    """A goal policy as a move policy of the plain env (any driver of UAVNavigationEnv can use it).
-
-    goal_policy: a module that reads the team observation keys and writes ("agents", "goal") (e.g. the
-    team navigator's ProbabilisticActor). Every ``decision_every`` slots of an episode it is asked again;
-    in between, the UAVs fly their goals. The tracker is rebuilt when a new episode starts.
-    """
-
-    in_keys = [POSITION_KEY, ("agents", "sinr_db"), ("agents", "distance_m"), "coverage_score"]
-    out_keys = [ACTION_KEY]
-
-    def __init__(self, goal_policy, env, decision_every: int = 10, cell_stride: int = 2, seed: int = 0) -> None:
-        super().__init__()
-        self.goal_policy = goal_policy
-        self.decision_every = int(decision_every)
-        self.grid = goal_grid(env, cell_stride)
-        self.config = env.config
-        self.tracker: TeamTracker | None = None
-        self._rng = torch.Generator(device=env.device)
-        self.set_seed(seed)
-
-    def set_seed(self, seed: int) -> None:
-        self._rng.manual_seed(int(seed))
-
-    def choose(self, sub: TensorDictBase, td: TensorDictBase) -> torch.Tensor:
-        """The joint goals [B, K] long for the team observation ``sub`` (``td``: the env's slot); a
-        subclass may search here (``uav_torchrl.search.SearchPolicy``)."""
-        return self.goal_policy(sub).get(GOAL_KEY).long()
-
-    def forward(self, td: TensorDictBase) -> TensorDictBase:
-        pos = td.get(POSITION_KEY)
-        b, k = pos.shape[:2]
-        plan = _plan(td)
-        fresh = fresh_episode(td)
-        if self.tracker is None or self.tracker.goal.shape != (b, k):
-            self.tracker = TeamTracker(self.grid, b, k, pos.device, self._rng)
-            fresh = torch.ones_like(fresh)
-        new = fresh | (self.tracker.steps >= self.config.episode_steps)
-        # count the slot that the env just showed (its move is done); a new episode's scenarios are reset after
-        self.tracker.observe(pos, td.get(("agents", "sinr_db")), plan)
-        if bool(new.any()):
-            self.tracker.reset(new)
-        decide = (self.tracker.steps % self.decision_every == 0)
-        if bool(decide.any()):
-            obs = team_observation(self.tracker, pos, td.get(("agents", "sinr_db")), td.get(("agents", "distance_m")),
-                                   plan, self.tracker.rank)
-            sub = td.select(POSITION_KEY, *(["plan_index"] if plan is not None else [])).clone(False)
-            for name, value in obs.items():
-                sub.set(_key(name), value)
-            goal = self.choose(sub, td)
-            self.tracker.goal = torch.where(decide[:, None], goal, self.tracker.goal)
-        return td.set(ACTION_KEY, goal_moves(pos, self.tracker.goal, self.grid, self.grid.graph.for_plans(plan)))
