@@ -62,3 +62,22 @@ def test_collect_plays_the_winners_and_learn_puts_a_winner_first(tmp_path):
     state = learner.state()
     learner.restore({"model": actor.state_dict(), "learner": state})
     learner.close()
+
+
+def test_the_runner_trains_it_and_its_checkpoint_has_fresh_weights(tmp_path):
+    from uav_torchrl.models.team import fresh_team_actor, team_settings
+    from uav_torchrl.policies import load_policy
+    from uav_torchrl.training import load_checkpoint, train
+    from uav_torchrl.envs import UAVNavigationEnv
+
+    cfg = _cfg("collector.frames_per_batch=80", "collector.total_frames=80", "eval.every_frames=80", "eval.num_seeds=1",
+               "eval.final_episodes=1", "checkpoint.every_frames=80", "seed=5")
+    train(cfg, str(tmp_path))
+    ckpt = load_checkpoint(str(tmp_path / "checkpoint.pt"))
+    assert ckpt["model_cfg"]["init_seed"] == 5
+    env = UAVNavigationEnv(UAVNavigationEnv(seed=0).config.replace(num_uavs=16, num_antennas=16), seed=0)
+    fresh = load_policy(str(tmp_path / "checkpoint.pt"), env, weights="fresh").goal_policy.state_dict()
+    init = fresh_team_actor(team_settings(ckpt["model_cfg"]), 5).state_dict()
+    assert all(torch.equal(fresh[k], init[k]) for k in init)
+    trained = ckpt["model"]
+    assert any(not torch.equal(trained[k], init[k]) for k in init)  # the updates moved the weights
