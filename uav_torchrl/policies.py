@@ -63,7 +63,7 @@ def load_policy(checkpoint_path: str, env, *, search: int = 1, weights: str = "t
     model_cfg = {"name": "paper", **ckpt["model_cfg"]}
     if model_cfg["name"] == "team":  # goals turned into moves inside: any K, floor plan and observation mode
         return load_team_policy(ckpt, base, checkpoint_path, search=search, weights=weights, search_options=search_options)
-    if search != 1 or weights != "trained" or search_options:
+    if search != 1 or weights != "trained":
         raise ValueError(f"checkpoint {checkpoint_path!r}: search and weights='fresh' are options of team navigator checkpoints only")
     if model_name(model_cfg) == "navigator":
         # the shared per-UAV network: any num_uavs, any floor plan; the inputs' shapes must agree
@@ -124,7 +124,7 @@ def load_team_policy(ckpt: dict, env, path: str = "checkpoint", *, search: int =
             first = str(exc).strip().splitlines()[-1].strip()
             raise ValueError(f"checkpoint {path!r}: its weights do not fit this version's team network ({first})") from None
     actor.eval().requires_grad_(False)
-    if search != 1 or search_options:
+    if search != 1:  # search_options only matter with search
         return SearchPolicy(actor.to(env.device), env, settings["decision_every"], settings["cell_stride"],
                             num_candidates=search, **(search_options or {}))
     return GoalPolicy(actor.to(env.device), env, settings["decision_every"], settings["cell_stride"])
