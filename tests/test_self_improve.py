@@ -34,12 +34,20 @@ def test_registered_and_bad_configs_fail_in_one_line():
             validate(_cfg(override))
 
 
+def test_pick_winner_keeps_the_greedy_candidate_within_the_margin():
+    from uav_torchrl.algorithms.self_improve import pick_winner
+
+    scores = torch.tensor([[0.30, 0.301, 0.2], [0.30, 0.29, 0.31], [0.30, 0.30, 0.30]])
+    assert pick_winner(scores, 0.005).tolist() == [0, 2, 0]
+    assert pick_winner(scores, 0.0).tolist() == [1, 2, 0]
+
+
 def test_collect_plays_the_winners_and_learn_puts_a_winner_first(tmp_path):
     learner = SelfImprove(_cfg("loss.temperature=1.0"), str(tmp_path))  # distinct candidates
     data, frames = learner.collect()
     assert frames == 2 * 40 and data.batch_size == (2 * 4,)  # 2 scenarios x 4 decisions
     scores, winner = data["scores"], data["winner"]
-    assert torch.equal(scores.gather(1, winner[:, None])[:, 0], scores.amax(-1))  # the winner is the best scored
+    assert torch.equal(scores.gather(1, winner[:, None])[:, 0], scores.amax(-1))  # margin 0: the best scored
     metrics = learner.learn(data, None)
     assert set(metrics) == {"train/winner_nll", "train/listwise", "train/search_gain", "train/winner_is_greedy",
                             "train/episode_coverage_score"}

@@ -10,3 +10,4 @@ buffer_decisions: 320    # searched decisions kept (TorchRL replay buffer): 16 s
 minibatch_size: 8        # decisions per gradient step
 updates_per_batch: 8     # gradient steps per collected batch
 rank_coef: 1.0           # weight of the listwise term (the winner first among the candidates)
+margin: 0.0              # the greedy candidate stays the target unless the best beats it by more (coverage score)

@@ -54,6 +54,7 @@ class SelfImproveLossConfig:
     minibatch_size: int = 8
     updates_per_batch: int = 8
     rank_coef: float = 1.0
+    margin: float = 0.0
 
 
 def winner_losses(actor, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -68,6 +69,14 @@ def winner_losses(actor, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]
     nll = -joint.gather(1, winner[:, None]).mean()
     listwise = torch.nn.functional.cross_entropy(joint, winner)
     return nll, listwise
+
+
+def pick_winner(scores: torch.Tensor, margin: float) -> torch.Tensor:
+    """[B] long: the best-scored candidate of scores [B, M], or the greedy one (0) unless the best beats
+    it by more than ``margin`` (a gain within the rollouts' noise is not a better plan)."""
+    best = scores.argmax(-1)
+    gain = scores.gather(1, best[:, None])[:, 0] - scores[:, 0]
+    return torch.where(gain > margin, best, torch.zeros_like(best))
 
 
 class SelfImprove(TeamLearner):
@@ -88,6 +97,8 @@ class SelfImprove(TeamLearner):
                 raise ValueError(f"loss.{key}={o[key]!r}: must be an integer >= 1")
         if not float(o.rank_coef) >= 0:
             raise ValueError(f"loss.rank_coef={o.rank_coef!r}: must be >= 0")
+        if not float(o.margin) >= 0:
+            raise ValueError(f"loss.margin={o.margin!r}: must be >= 0 (coverage score)")
 
     def __init__(self, cfg: DictConfig, run_dir: str) -> None:
         self.setup(cfg, run_dir)
@@ -126,7 +137,7 @@ class SelfImprove(TeamLearner):
         records = []
         while True:
             goals, scores = self.search(td)
-            winner = scores.argmax(-1)
+            winner = pick_winner(scores, float(self.opts["margin"]))
             record = td.select(*DIST_KEYS).clone()
             record.update({"candidates": goals, "scores": scores, "winner": winner})
             records.append(record)
