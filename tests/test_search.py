@@ -51,6 +51,18 @@ def test_one_candidate_is_the_network_alone():
     assert torch.equal(alone, searched)
 
 
+def test_a_searched_episode_repeats_for_its_seed():
+    actor = _actor()
+    runs = []
+    for _ in range(2):
+        env = UAVNavigationEnv(CONFIG, seed=4)
+        policy = SearchPolicy(actor, env, 10, 4, num_candidates=4, temperature=1.0)
+        policy.set_seed(7)
+        torch.manual_seed(len(runs))  # torch's global generator must not matter
+        runs.append(_episode(policy, env)[0])
+    assert torch.equal(runs[0], runs[1])
+
+
 def test_a_rollout_scores_what_the_env_would_give():
     """Goals held from t = 10 to the end: roll_out's score on the copy = the env's own episode score."""
     actor = _actor()

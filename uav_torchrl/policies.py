@@ -238,7 +238,7 @@ class SearchPolicy(GoalPolicy):
         b, m = sub.batch_size[0], self.num_candidates
         if bool((self.tracker.steps != self.tracker.steps[0]).any()):
             raise ValueError("SearchPolicy: the scenarios of a batch must be at the same slot of their episodes")
-        goals = candidates(self.goal_policy, sub, m, self.temperature)  # [B, M, K]
+        goals = candidates(self.goal_policy, sub, m, self.temperature, self._rng)  # [B, M, K]
         index = torch.arange(b, device=goals.device).repeat_interleave(m)
         key = mix64(torch.randint(0, 2**62, (b,), generator=self._rng)).to(goals.device)
         env, tracker = self.rollouts.copy_in(self.tracker, td, index, key[index])

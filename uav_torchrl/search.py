@@ -4,7 +4,8 @@ At every decision of an episode, for each scenario, M candidate joint goals: the
 M - 1 draws from the decoder at ``temperature`` (each UAV in turn samples its conditional logits /
 temperature; 0.1 = the logits x 10). Each candidate is flown in a copy of the scenario to the
 episode's end, the team deciding greedily again every ``decision_every`` slots
-(``continuation="greedy"``) or keeping the candidate's goals (``"hold"``); with ``horizon=h`` a
+(``continuation="greedy"``; only at the first ``replans`` decisions when given) or keeping the
+candidate's goals (``"hold"``); with ``horizon=h`` a
 rollout stops after h decisions and the coverage rate of its last decision is held to the end (a
 value of the plan). All candidates of all scenarios run in one batched env of B x M scenarios. The
 candidate with the highest final coverage score is played. M = 1 is the network alone. The policy
@@ -56,9 +57,10 @@ def team_td(obs: dict, position_m: torch.Tensor, plan_index: torch.Tensor | None
     return td
 
 
-def candidates(actor, td: TensorDict, num_candidates: int, temperature: float) -> torch.Tensor:
-    """[B, M, K] joint goals: candidate 0 the greedy decoding, the rest tempered draws of the decoder.
-    The network runs once per scenario; the decoding runs for every candidate."""
+def candidates(actor, td: TensorDict, num_candidates: int, temperature: float,
+               generator: torch.Generator | None = None) -> torch.Tensor:
+    """[B, M, K] joint goals: candidate 0 the greedy decoding, the rest tempered draws of the decoder
+    (from ``generator`` when given). The network runs once per scenario; the decoding per candidate."""
     b = td.batch_size[0]
     td = actor[0](td)  # the network's logits, repulsion, gain weights, arrival times
     dist = actor[-1].get_dist(td)
@@ -66,7 +68,7 @@ def candidates(actor, td: TensorDict, num_candidates: int, temperature: float) -
     if num_candidates == 1:
         return greedy[:, None]
     index = torch.arange(b, device=greedy.device).repeat_interleave(num_candidates - 1)
-    drawn = actor[-1].get_dist(td[index]).sample_tempered(temperature)
+    drawn = actor[-1].get_dist(td[index]).sample_tempered(temperature, generator)
     return torch.cat([greedy[:, None], drawn.reshape(b, num_candidates - 1, -1)], 1)
 
 

@@ -121,7 +121,7 @@ class SelfImprove(TeamLearner):
         """(candidates [B, M, K], scores [B, M]) of the decision env's current decision."""
         o, b = self.opts, td.batch_size[0]
         m = int(o["candidates"])
-        goals = candidates(self.actor, td.select(*DIST_KEYS).clone(False), m, float(o["temperature"]))
+        goals = candidates(self.actor, td.select(*DIST_KEYS).clone(False), m, float(o["temperature"]), self._rng)
         index = torch.arange(b).repeat_interleave(m)
         key = mix64(torch.randint(0, 2**62, (b,), generator=self._rng))
         env, tracker = self.rollouts.copy_in(self.transform.tracker, td, index, key[index])

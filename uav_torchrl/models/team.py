@@ -297,7 +297,8 @@ class ExclusiveCategorical(D.Distribution):
         value = value.long()
         return torch.log_softmax(self.conditional_logits(value), -1).gather(-1, value[..., None]).squeeze(-1)
 
-    def _decode(self, greedy: bool, epsilon: float = 0.0, with_logits: bool = False, temperature: float = 1.0):
+    def _decode(self, greedy: bool, epsilon: float = 0.0, with_logits: bool = False, temperature: float = 1.0,
+                generator: torch.Generator | None = None):
         logits = self.logits
         k, n = logits.shape[-2], logits.shape[-1]
         order = self.rank.argsort(-1)  # [.., K]
@@ -316,7 +317,13 @@ class ExclusiveCategorical(D.Distribution):
             gain = None if first is None else self._gain(seen, arrival[..., i, :])
             row = self._adjusted(taken, rows[..., i, :], None if repulsion is None else repulsion[..., i, :], gain,
                                  None if weight is None else weight[..., i, :], pressure)
-            pick = row.argmax(-1) if greedy else D.Categorical(logits=row if temperature == 1.0 else row / temperature).sample()
+            if greedy:
+                pick = row.argmax(-1)
+            elif generator is not None:  # Gumbel-max from the given stream: reproducible draws
+                u = torch.rand(row.shape, generator=generator, device=row.device).clamp_min(1e-20)
+                pick = (row / temperature - torch.log(-torch.log(u))).argmax(-1)
+            else:
+                pick = D.Categorical(logits=row if temperature == 1.0 else row / temperature).sample()
             if epsilon > 0:  # a uniform draw among the cells still open to this UAV
                 uniform = D.Categorical(logits=torch.zeros_like(row).masked_fill(row == float("-inf"), float("-inf")))
                 pick = torch.where(torch.rand(pick.shape, device=pick.device) < epsilon, uniform.sample(), pick)
@@ -344,12 +351,12 @@ class ExclusiveCategorical(D.Distribution):
             raise ValueError("ExclusiveCategorical draws one joint goal at a time")
         return self._decode(greedy=False)
 
-    def sample_tempered(self, temperature: float) -> torch.Tensor:
+    def sample_tempered(self, temperature: float, generator: torch.Generator | None = None) -> torch.Tensor:
         """A draw [.., K] where each UAV, in turn, samples from its conditional logits / ``temperature``
-        (0.1: close to greedy; the search's candidates)."""
+        (0.1: close to greedy; the search's candidates), from ``generator`` when given (Gumbel-max)."""
         if not temperature > 0:
             raise ValueError(f"temperature={temperature!r}: must be > 0")
-        return self._decode(greedy=False, temperature=float(temperature))
+        return self._decode(greedy=False, temperature=float(temperature), generator=generator)
 
     def epsilon_greedy(self, epsilon: float) -> torch.Tensor:
         """The greedy decoding where each UAV, in turn and with probability ``epsilon``, takes a uniform
