@@ -58,8 +58,12 @@ class ScenarioStreams:
         return mix64(stream[:, None] ^ index).reshape(*shape)
 
     def uniform(self, shape, dtype=torch.float32) -> torch.Tensor:
-        """U(0, 1) of ``shape`` (24 random bits, never 0 or 1)."""
-        return ((_shr(self._bits(shape), 40).to(dtype) + 0.5) * 2.0**-24).to(dtype)
+        """U(0, 1) of ``shape`` (24 random bits each, never 0 or 1): two per 64-bit hash, from its high
+        and its low half."""
+        b, n = shape[0], math.prod(shape[1:])
+        bits = self._bits((b, -(-n // 2)))
+        both = torch.stack([_shr(bits, 40), (bits >> 8) & 0xFFFFFF], -1).reshape(b, -1)[:, :n]
+        return ((both.to(dtype) + 0.5) * 2.0**-24).reshape(*shape)
 
     def normal(self, shape, dtype=torch.float32) -> torch.Tensor:
         """N(0, 1) of ``shape`` (Box-Muller, one uniform pair per value)."""
