@@ -191,29 +191,9 @@ def test_a_run_keeps_only_the_keys_its_learner_reads(tmp_path):
     assert {"buffer", "exploration", "shaping", "compile"} <= set(saved) and "warm_start" not in saved
 
 
-def test_the_loss_schemas_defaults_are_the_shipped_configs():
-    """Each learner's loss dataclass holds the values of its shipped config file (code = config)."""
-    import dataclasses
-
-    import yaml
-
-    from uav_torchrl.algorithms.ddpg import DDPGLossConfig
-    from uav_torchrl.algorithms.dqn import DQNLossConfig
-    from uav_torchrl.algorithms.goal_dqn import GoalDQNLossConfig
-    from uav_torchrl.algorithms.mappo import MAPPOLossConfig
-
-    root = Path(CONFIGS)
-    shipped = {n: yaml.safe_load((root / "loss" / f"{n}.yaml").read_text()) for n in ("dqn", "mappo", "goal_dqn")}
-    shipped["drl_ec3"] = yaml.safe_load((root / "ddpg_ec3_train.yaml").read_text())["loss"]
-    for name, schema in (("dqn", DQNLossConfig), ("mappo", MAPPOLossConfig), ("goal_dqn", GoalDQNLossConfig),
-                         ("drl_ec3", DDPGLossConfig)):
-        defaults = dataclasses.asdict(schema())
-        assert {k: defaults[k] for k in shipped[name]} == shipped[name], name
-
-
 @pytest.mark.parametrize("name, override, message", [
     ("mappo", "loss.epochs=four", "loss: Value 'four' of type 'str' could not be converted to Integer"),
-    ("goal_dqn", "+loss.epsilon=0.1", "loss: Key 'epsilon' not in loss (a GoalDQNLossConfig)"),
+    ("goal_dqn", "+loss.epsilon=0.1", "loss: Key 'epsilon' not in loss"),
     ("dqn", "loss.loss_function=huber", "loss.loss_function='huber': allowed values are l2, l1, smooth_l1"),
     ("drl_ec3", "loss.gamma=high", "loss: Value 'high' of type 'str' could not be converted to Float"),
 ])

@@ -21,8 +21,14 @@ sections and keys the learner reads (training/config_keys.py refuses any other).
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import os
+import re
+from pathlib import Path
 from typing import Any, ClassVar
+
+import yaml
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -101,12 +107,25 @@ def checkpoint_dir(path: str) -> str:
     return path if os.path.isdir(path) else os.path.dirname(os.path.abspath(path))
 
 
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+@functools.lru_cache(maxsize=None)
+def config_schema(file: str, section: str | None = None) -> type:
+    """A dataclass of the shipped config file ``configs/<file>`` (its ``section``): one field per key,
+    typed and defaulted by the shipped value, so the code's defaults are the shipped config's."""
+    tree = yaml.safe_load((CONFIGS / file).read_text())
+    values = tree[section] if section else tree
+    name = "".join(p.title() for p in re.split(r"[^A-Za-z0-9]+", f"{file.rsplit('.', 1)[0]} {section or ''}") if p)
+    fields = [(k, type(v) if v is not None else Any, dataclasses.field(default=v)) for k, v in values.items()]
+    return dataclasses.make_dataclass(name, fields)
+
+
 def check_section(cfg: DictConfig, key: str, schema: type) -> None:
-    """cfg's section ``key`` against the dataclass ``schema`` (its fields, their types; the defaults are
-    the shipped config's, tests/test_runner.py checks): an unknown key or a value of the wrong type is
-    a one-line ValueError naming it."""
+    """cfg's section ``key`` against the dataclass ``schema`` (its fields and their types): an unknown
+    key or a value of the wrong type is a one-line ValueError naming it."""
     try:
         OmegaConf.merge(OmegaConf.structured(schema), OmegaConf.select(cfg, key))
     except OmegaConfBaseException as exc:
-        detail = str(exc).splitlines()[0].replace(f"'{schema.__name__}'", f"{key} (a {schema.__name__})")
+        detail = str(exc).splitlines()[0].replace(f"'{schema.__name__}'", key)
         raise ValueError(f"{key}: {detail}") from None

@@ -12,7 +12,6 @@ recipes/ddpg_ec3_train.py).
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -24,7 +23,7 @@ from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import DDPGLoss, SoftUpdate
 
 from uav_torchrl.algorithms import parts as P
-from uav_torchrl.algorithms.base import Learner, check_section, checkpoint_dir, positive_int, positive_number
+from uav_torchrl.algorithms.base import Learner, check_section, checkpoint_dir, config_schema, positive_int, positive_number
 from uav_torchrl.checkpoint import load_checkpoint
 from uav_torchrl.models.ec3 import ACTION_KEY, make_ec3_actor, make_ec3_critic, wrap_action
 from uav_torchrl.policies import EC3_ALGORITHM
@@ -52,17 +51,6 @@ def make_exploration(actor, action_spec, noise_cfg, annealing_batches: int):
     return TensorDictSequential(actor, noise, project), noise
 
 
-@dataclass
-class DDPGLossConfig:
-    """configs/ddpg_ec3_train.yaml's loss section."""
-
-    name: str = "drl_ec3"
-    gamma: float = 0.95
-    tau: float = 0.005
-    loss_function: str = "l2"
-    reward_scale: float = 0.1
-
-
 class DDPG(Learner):
     """DRL-EC3's centralised DDPG (module docstring)."""
 
@@ -76,7 +64,7 @@ class DDPG(Learner):
         config = P.make_env_config(cfg.env)
         if config.action_mode != "continuous":
             raise ValueError(f"env.action_mode={config.action_mode!r}: DRL-EC3 needs 'continuous'")
-        check_section(cfg, "loss", DDPGLossConfig)
+        check_section(cfg, "loss", config_schema("ddpg_ec3_train.yaml", "loss"))
         positive_int("buffer.size", cfg.buffer.size)
         positive_int("buffer.batch_size", cfg.buffer.batch_size)
         positive_int("optim.num_updates", cfg.optim.num_updates)

@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -24,7 +23,7 @@ from torchrl._utils import timeit
 from torchrl.objectives import SoftUpdate
 
 from uav_torchrl.algorithms import parts as P
-from uav_torchrl.algorithms.base import Learner, check_section, checkpoint_dir, positive_int, positive_number
+from uav_torchrl.algorithms.base import Learner, check_section, checkpoint_dir, config_schema, positive_int, positive_number
 from uav_torchrl.algorithms.replay import replay_transforms
 from uav_torchrl.algorithms.replay_io import FILENAME as REPLAY_FILE, load_replay_buffer, save_replay_buffer
 from uav_torchrl.models.builders import action_mask_key, make_actor, make_qnet, model_name, model_record
@@ -32,17 +31,6 @@ from uav_torchrl.objectives import get_loss_entry, make_loss
 
 OPTIMIZERS = ("adam", "sgd")
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
-
-
-@dataclass
-class DQNLossConfig:
-    """configs/loss/{dqn,double_dqn,dueling_dqn,vdn,qmix}.yaml (a plug-in loss brings its own keys)."""
-
-    name: str = "dqn"
-    gamma: float = 0.95
-    tau: float = 0.005
-    loss_function: str = "l2"
-    mixing_embed_dim: int = 32  # qmix's mixing network width
 
 
 def env_options(cfg: DictConfig) -> dict[str, Any]:
@@ -66,7 +54,7 @@ class DQN(Learner):
     def validate(cfg: DictConfig) -> None:
         get_loss_entry(cfg.loss.name)
         if ":" not in str(cfg.loss.name):
-            check_section(cfg, "loss", DQNLossConfig)
+            check_section(cfg, "loss", config_schema(f"loss/{cfg.loss.name}.yaml"))
             if cfg.loss.loss_function not in LOSS_FUNCTIONS:
                 raise ValueError(f"loss.loss_function={cfg.loss.loss_function!r}: allowed values are {', '.join(LOSS_FUNCTIONS)}")
         env_config = P.make_env_config(cfg.env)

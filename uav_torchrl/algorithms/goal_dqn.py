@@ -21,7 +21,6 @@ the same greedy GoalPolicy (any K, any hall).
 from __future__ import annotations
 
 import types
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -34,7 +33,7 @@ from torchrl.envs import Transform
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import DQNLoss, LossModule, SoftUpdate, ValueEstimators
 
-from uav_torchrl.algorithms.base import check_section, non_negative, positive_int
+from uav_torchrl.algorithms.base import check_section, config_schema, non_negative, positive_int
 from uav_torchrl.algorithms.replay import replay_transforms
 from uav_torchrl.algorithms.team import TeamLearner, assign_credit, make_team_optimizer
 from uav_torchrl.envs.goals import GOAL_KEY, POSITION_KEY, GoalGrid, team_observation
@@ -146,30 +145,13 @@ def make_goal_dqn_loss(qvalue, *, gamma: float, loss_function: str = "l2", **_: 
     return loss
 
 
-@dataclass
-class GoalDQNLossConfig:
-    """configs/loss/goal_dqn.yaml."""
-
-    name: str = "goal_dqn"
-    gamma: float = 0.99
-    tau: float = 0.01
-    loss_function: str = "smooth_l1"
-    q_scale: float = 0.01
-    batch_size: int = 32
-    buffer_size: int = 3200
-    updates_per_batch: int = 32
-    eps_init: float = 0.3
-    eps_end: float = 0.05
-    annealing_fraction: float = 0.5
-
-
 class GoalDQN(TeamLearner):
     """DQN over goal actions (module docstring)."""
 
     @staticmethod
     def validate(cfg: DictConfig) -> None:
         TeamLearner.validate(cfg)
-        check_section(cfg, "loss", GoalDQNLossConfig)
+        check_section(cfg, "loss", config_schema("loss/goal_dqn.yaml"))
         for key in ("batch_size", "buffer_size", "updates_per_batch"):
             positive_int(f"loss.{key}", cfg.loss[key])
         for key in ("gamma", "tau", "q_scale", "eps_init", "eps_end", "annealing_fraction"):

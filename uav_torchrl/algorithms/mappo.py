@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -22,25 +21,11 @@ from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from uav_torchrl.algorithms.base import check_section, non_negative, positive_int
+from uav_torchrl.algorithms.base import check_section, config_schema, non_negative, positive_int
 from uav_torchrl.algorithms.team import TEAM_KEYS, TeamLearner, assign_credit, make_team_optimizer
 from uav_torchrl.models.team import make_team_actor, make_team_critic
 
 PLANNERS = ("greedy", "ga")
-
-
-@dataclass
-class MAPPOLossConfig:
-    """configs/loss/mappo.yaml."""
-
-    name: str = "mappo"
-    gamma: float = 0.99
-    lmbda: float = 0.95
-    clip_epsilon: float = 0.2
-    entropy_coef: float = 0.003
-    critic_coef: float = 0.5
-    epochs: int = 4
-    minibatch_size: int = 80
 
 
 def make_ppo_loss(actor, critic, *, clip_epsilon: float, entropy_coef: float, critic_coef: float, gamma: float,
@@ -87,7 +72,7 @@ class MAPPO(TeamLearner):
     @staticmethod
     def validate(cfg: DictConfig) -> None:
         TeamLearner.validate(cfg)
-        check_section(cfg, "loss", MAPPOLossConfig)
+        check_section(cfg, "loss", config_schema("loss/mappo.yaml"))
         for key in ("epochs", "minibatch_size"):
             positive_int(f"loss.{key}", cfg.loss[key])
         for key in ("clip_epsilon", "entropy_coef", "critic_coef", "gamma", "lmbda"):

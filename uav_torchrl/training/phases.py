@@ -1,12 +1,10 @@
-"""The phases every training loop shares, loss-agnostic, with plain arguments (TorchRL sota-script style).
+"""The pieces of the one training loop (training/runner.py), with plain arguments (TorchRL sota-script style).
 
     set-up:      validate_common, start_run (resume checkpoint, threads, seed, run folder), make_run_logger
     signals:     StopSignals (SIGINT / SIGTERM -> checkpoint and stop), stopped_in_training, SIGNAL_EXIT_CODES
     validation:  greedy_evaluation, validate_and_select (periodic greedy evaluation + keep-best), select_best
-    checkpoint:  RunCounters (frames, updates, history, best), run_record, write_checkpoint, checkpoint_dir
+    checkpoint:  RunCounters (frames, updates, history, best), run_record, write_checkpoint
     final:       finish_run (final greedy evaluation, metrics.json, learning_curve.png, closes the logger)
-
-The pieces of the one loop (training/runner.py).
 """
 
 from __future__ import annotations
@@ -29,7 +27,7 @@ from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
 from uav_torchrl.jsonio import dump_json
-from uav_torchrl.algorithms.base import checkpoint_dir, positive_int  # noqa: F401 (checkpoint_dir: for the recipes)
+from uav_torchrl.algorithms.base import positive_int
 from uav_torchrl.cli import checked_env_config
 from uav_torchrl.evaluation import evaluate_policy
 from uav_torchrl.checkpoint import FORMAT, load_checkpoint, save_checkpoint

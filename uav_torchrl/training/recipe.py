@@ -19,7 +19,8 @@ from omegaconf import DictConfig
 
 from uav_torchrl.cli import exit_on, input_errors
 from uav_torchrl.training.hydra_configs import register_configs
-from uav_torchrl.training.phases import SIGNAL_EXIT_CODES, checkpoint_dir, resume_config
+from uav_torchrl.algorithms.base import checkpoint_dir
+from uav_torchrl.training.phases import SIGNAL_EXIT_CODES, resume_config
 from uav_torchrl.training.runner import train
 
 
