@@ -1,4 +1,4 @@
-# python recipes/evaluate.py policies=[random,greedy,lloyd,evolutionary,frontier,milp,dqn] checkpoints={dqn: PATH} seeds=5
+# python recipes/evaluate.py policies=[random,greedy,lloyd,evolutionary,frontier,milp,team] 'checkpoints={team: PATH}' seeds=5
 # Runs every policy for one greedy episode on each of the same held-out seeds and writes
 # evaluation.csv (one row per policy and seed), evaluation.json (mean and CI per policy and metric,
 # the upper bound, the resolved config and package versions), evaluation.md and evaluation.png
@@ -11,7 +11,9 @@ defaults:
 policies: [random, greedy, lloyd, evolutionary, frontier, milp]
 seeds: 5              # number of evaluation seeds ...
 seed_offset: 100000   # ... seed_offset, seed_offset + 1, ...: held out from training seeds
-checkpoints: {dqn: null, drl_ec3: null}  # trained policies: {dqn: PATH, drl_ec3: PATH} (recipes/dqn_train.py, recipes/ddpg_ec3_train.py)
+checkpoints: {team: null, dqn: null, drl_ec3: null}  # trained policies, one path each: {team: PATH, dqn: PATH, drl_ec3: PATH} (team: recipes/dqn_train.py
+                      # model=team; dqn: recipes/dqn_train.py, the paper DQN or model=navigator; drl_ec3: recipes/ddpg_ec3_train.py)
+checkpoint: null      # not a key of evaluate (render_episode.py's): refused with the checkpoints= line to write
 device: cpu
 num_threads: 1        # torch.set_num_threads (as in every recipe)
 level: 0.95           # confidence level of the t intervals
@@ -19,7 +21,7 @@ upper_bound: true     # also compute coverage_upper_bound(config): static greedy
 upper_bound_options: {}   # e.g. {rounds: 3, link_draws: 4}
 flight_bound: true    # also compute flight_upper_bound(config), the LP bound (cached per config)
 flight_bound_options: {}  # e.g. {coarse_slots: 5, time_limit_s: 1800, cache_dir: outputs/cache/flight_bound}
-baseline_options: {}      # per-baseline constructor options, e.g. {evolutionary: {generations: 120}, milp: {time_limit_s: 60}}
+baseline_options: null    # per-baseline constructor options, e.g. {evolutionary: {generations: 120}, milp: {time_limit_s: 60}}
 
 hydra:
   run:

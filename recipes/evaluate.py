@@ -1,8 +1,13 @@
-"""Evaluate baselines (and a trained DQN) on the same held-out seeds; write CSV, JSON, Markdown and a plot.
+"""Evaluate baselines (and trained policies) on the same held-out seeds; write CSV, JSON, Markdown and a plot.
 
     python recipes/evaluate.py policies=[random,greedy,lloyd,evolutionary,frontier,milp] seeds=5
-    python recipes/evaluate.py policies=[lloyd,dqn] checkpoints={dqn: outputs/.../checkpoint.pt} env=small
-    python recipes/evaluate.py policies=[drl_ec3] checkpoints={drl_ec3: PATH} env=ec3 env.num_uavs=5
+    python recipes/evaluate.py policies=[team,lloyd] 'checkpoints={team: checkpoints/team_navigator_paper_hall.pt}'
+    python recipes/evaluate.py policies=[lloyd,dqn] 'checkpoints={dqn: outputs/.../checkpoint.pt}' env=small
+    python recipes/evaluate.py policies=[drl_ec3] 'checkpoints={drl_ec3: PATH}' env=ec3 env.num_uavs=5
+
+The learned policies are named by what their checkpoint holds (evaluation.checkpoint_kind): ``team``
+the team navigator (``dqn_train.py model=team``), ``dqn`` a Q-network (the paper's DQN, the
+per-UAV navigator), ``drl_ec3`` DDPG; a checkpoint given under another name is refused.
 
 episode_reward is the env's reward of the evaluated config (env.reward; the paper preset's is the
 paper's alpha * SINR): it is reported as episode_reward_<env.reward>, and next to it each checkpoint's
@@ -18,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import platform
 import sys
 import time
@@ -41,17 +47,22 @@ from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
 from uav_torchrl.evaluation import (  # noqa: E402
     METRIC_LABELS,
     METRICS,
+    NON_NEGATIVE,
     POLICY_INPUTS,
+    checkpoint_kind,
     evaluate_policy,
     interval_text,
     policy_config,
+    solver_log,
     summarize,
 )
 from uav_torchrl.jsonio import dump_json  # noqa: E402
 from uav_torchrl.training.hydra_configs import register_configs  # noqa: E402
 
 
-LEARNED = {"dqn": "recipes/dqn_train.py", "drl_ec3": "recipes/ddpg_ec3_train.py"}
+LEARNED = {"dqn": "recipes/dqn_train.py (model=paper or model=navigator)", "team": "recipes/dqn_train.py model=team",
+           "drl_ec3": "recipes/ddpg_ec3_train.py"}
+KIND_WORDS = {"dqn": "DQN (Q-network)", "team": "team navigator", "drl_ec3": "DRL-EC3 (DDPG)"}
 
 
 def explicit_env_fields(overrides: Sequence[str]) -> set[str]:
@@ -60,24 +71,78 @@ def explicit_env_fields(overrides: Sequence[str]) -> set[str]:
     return {k[len("env."):] for k in keys if k.startswith("env.")}
 
 
-def checked_inputs(cfg: DictConfig, overrides: Sequence[str] = ()) -> tuple[UAVEnvConfig, list[int], dict[str, UAVEnvConfig]]:
-    """(the env config, the seeds, {policy: the env config it is evaluated in}), or a one-line
+def policy_names(value) -> list[str]:
+    """``policies`` as a list of names: ``policies=lloyd`` (one name) is ``[lloyd]``, not its letters."""
+    if value is None:
+        return []
+    if isinstance(value, str):
+        return [value]
+    return [str(v) for v in value]
+
+
+def kind_of(path: str) -> str | None:
+    """checkpoint_kind of the checkpoint at ``path``; None when it is not one."""
+    from uav_torchrl.training import load_checkpoint
+
+    try:
+        return checkpoint_kind(load_checkpoint(path))
+    except ValueError:
+        return None
+
+
+def checkpoint_paths(value, policies: Sequence[str]) -> dict[str, str]:
+    """``checkpoints`` as {learned policy: path}, or a one-line ValueError: a mapping of single paths,
+    each key a learned policy named in ``policies``."""
+    if value is None:
+        return {}
+    if isinstance(value, str):
+        name = kind_of(value) or next((p for p in policies if p in LEARNED), "team")
+        fail("checkpoints", value, f"must be a mapping {{policy: PATH}}: write policies=[{name}] "
+             f"'checkpoints={{{name}: {value}}}'")
+    if not isinstance(value, dict):
+        fail("checkpoints", value, "must be a mapping {policy: PATH}, e.g. 'checkpoints={team: PATH}'")
+    paths = {}
+    for name, path in value.items():
+        if path is None:
+            continue
+        if name not in LEARNED:
+            fail(f"checkpoints.{name}", path, f"not a learned policy; checkpoints takes {sorted(LEARNED)}")
+        if not isinstance(path, str):
+            fail(f"checkpoints.{name}", path, "must be one path (evaluate takes one checkpoint per policy)")
+        if name not in policies:
+            fail(f"checkpoints.{name}", path, f"{name} is not in policies={list(policies)}: add it, or drop the checkpoint")
+        paths[str(name)] = path
+    return paths
+
+
+def checked_inputs(cfg: DictConfig, overrides: Sequence[str] = ()
+                   ) -> tuple[UAVEnvConfig, list[int], dict[str, UAVEnvConfig], dict[str, str]]:
+    """(the env config, the seeds, {policy: the env config it is evaluated in}, {learned policy:
+    checkpoint path}), or a one-line
     ValueError naming the key and the value. A learned policy runs with its checkpoint's inputs
     (evaluation.POLICY_INPUTS) unless ``overrides`` (the command line) set them."""
+    if cfg.get("checkpoint") is not None:  # render_episode.py's key
+        name = kind_of(str(cfg.checkpoint)) or "team"
+        fail("checkpoint", cfg.checkpoint, f"evaluate takes one checkpoint per policy: write policies=[{name}] "
+             f"'checkpoints={{{name}: {cfg.checkpoint}}}'")
     config = checked_env_config(OmegaConf.to_container(cfg.env, resolve=True))
     seeds = integer("seeds", cfg.seeds, 1)
     if not 0 < float(cfg.level) < 1:
         fail("level", cfg.level, "must lie in (0, 1)")
-    policies = list(cfg.policies)
+    policies = policy_names(cfg.policies)
     allowed = sorted(set(BASELINES) | set(LEARNED))
     if not policies:
         fail("policies", policies, f"name at least one of {allowed}")
     for name in policies:
         if name not in allowed:
             fail("policies", policies, f"unknown policy {name!r}; allowed: {allowed}")
+    if len(set(policies)) < len(policies):
+        fail("policies", policies, "names a policy twice")
+    given = cfg.get("checkpoints")
+    paths = checkpoint_paths(OmegaConf.to_container(given, resolve=True) if OmegaConf.is_config(given) else given, policies)
     check_options("upper_bound_options", OmegaConf.to_container(cfg.upper_bound_options), coverage_upper_bound)
     check_options("flight_bound_options", OmegaConf.to_container(cfg.flight_bound_options), solve_flight_bound)
-    options = OmegaConf.to_container(cfg.baseline_options, resolve=True)
+    options = baseline_options(cfg)
     if not isinstance(options, dict):
         fail("baseline_options", options, "must be a mapping {policy: {option: value}}")
     for name in set(policies) & set(options):
@@ -88,30 +153,40 @@ def checked_inputs(cfg: DictConfig, overrides: Sequence[str] = ()) -> tuple[UAVE
         if name not in LEARNED:
             configs[name] = config
             continue
-        path = (cfg.checkpoints or {}).get(name)
+        path = paths.get(name)
         if not path:
-            fail(f"checkpoints.{name}", path, f"policies contains {name}: pass checkpoints={{{name}: PATH}} "
+            fail(f"checkpoints.{name}", path, f"policies contains {name}: pass 'checkpoints={{{name}: PATH}}' "
                  f"(a checkpoint written by {LEARNED[name]})")
         from uav_torchrl.training import load_checkpoint
 
         try:
-            trained = load_checkpoint(path)["env_config"]
+            ckpt = load_checkpoint(path)
         except ValueError as exc:
             fail(f"checkpoints.{name}", path, str(exc))
-        configs[name] = policy_config(config, trained, POLICY_INPUTS[name], explicit)
+        kind = checkpoint_kind(ckpt)
+        if kind != name:
+            fail(f"checkpoints.{name}", path, f"a {KIND_WORDS[kind]} checkpoint, not a {KIND_WORDS[name]} one: "
+                 f"name it {kind}: policies=[{kind}] 'checkpoints={{{kind}: PATH}}'")
+        configs[name] = policy_config(config, ckpt["env_config"], POLICY_INPUTS[name], explicit)
     offset = integer("seed_offset", cfg.seed_offset, 0)
-    return config, [offset + i for i in range(seeds)], configs
+    return config, [offset + i for i in range(seeds)], configs, paths
 
 
-def make_policy(name: str, env: UAVNavigationEnv, cfg: DictConfig):
-    """A baseline from the registry, or a trained policy loaded from cfg.checkpoints[name]."""
+def make_policy(name: str, env: UAVNavigationEnv, cfg: DictConfig, paths: dict[str, str]):
+    """A baseline from the registry, or a trained policy loaded from ``paths[name]`` (checkpoint_paths)."""
     if name == "drl_ec3":
-        return make_baseline(name, env, checkpoint=cfg.checkpoints[name])
-    if name == "dqn":
+        return make_baseline(name, env, checkpoint=paths[name])
+    if name in ("dqn", "team"):
         from uav_torchrl.training import load_policy
 
-        return load_policy(cfg.checkpoints.dqn, env)
-    return make_baseline(name, env, **OmegaConf.to_container(cfg.baseline_options, resolve=True).get(name, {}))
+        return load_policy(paths[name], env)
+    return make_baseline(name, env, **baseline_options(cfg).get(name, {}))
+
+
+def baseline_options(cfg: DictConfig):
+    """cfg.baseline_options as a plain container ({} when unset)."""
+    value = cfg.get("baseline_options")
+    return OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else ({} if value is None else value)
 
 
 def training_record(path: str) -> dict:
@@ -172,17 +247,36 @@ def markdown_table(summary: dict, bound: dict | None, level: float, flight: dict
     return "\n".join(lines) + "\n"
 
 
+PLOTTED = [m for m in METRICS if m != "convergence_steps"]  # convergence once: in seconds
+
+
+def error_bar(stats: dict) -> tuple[float, float]:
+    """(below, above) the mean of a summarize() entry's interval; (0, 0) without one (one seed)."""
+    low, high = stats.get("ci_low", float("nan")), stats.get("ci_high", float("nan"))
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return 0.0, 0.0
+    return stats["mean"] - low, high - stats["mean"]
+
+
+def interval_note(num_seeds: int, level: float) -> str:
+    """What the bars of a plot (and the table's ±) are, for ``num_seeds`` episodes."""
+    if num_seeds < 2:
+        return "1 seed: no confidence interval"
+    return (f"mean over {num_seeds} seeds with {int(round(level * 100))} % t confidence intervals "
+            "(clipped at 0 for quantities that cannot be negative)")
+
+
 def plot(summary: dict, bound: dict | None, path: Path, level: float, flight: dict | None = None,
-         reward_key: str = "episode_reward") -> None:
+         reward_key: str = "episode_reward", num_seeds: int = 2) -> None:
     names = list(summary)
     fig, axes = plt.subplots(2, 4, figsize=(16, 7.5))
     colours = plt.cm.tab10.colors
-    for ax, label_key in zip(axes.flat, METRICS):
+    for ax, label_key in zip(axes.flat, PLOTTED):
         metric = reward_key if label_key == "episode_reward" else label_key
         means = [summary[n][metric]["mean"] for n in names]
-        errs = [0.0 if summary[n][metric]["half_width"] != summary[n][metric]["half_width"] else summary[n][metric]["half_width"]
-                for n in names]
-        ax.bar(range(len(names)), means, yerr=errs, capsize=4, color=[colours[i % 10] for i in range(len(names))])
+        below, above = zip(*(error_bar(summary[n][metric]) for n in names))
+        ax.bar(range(len(names)), means, yerr=[below, above] if num_seeds > 1 else None, capsize=4,
+               color=[colours[i % 10] for i in range(len(names))])
         ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
         ax.set_ylabel(METRIC_LABELS[label_key] + (f" ({reward_key[15:]})" if metric != label_key else ""))
         ax.set_xlabel("policy")
@@ -192,8 +286,12 @@ def plot(summary: dict, bound: dict | None, path: Path, level: float, flight: di
             ax.axhline(flight["bound"], color="k", ls="--", lw=1, label=FLIGHT_LABEL)
         if metric == "coverage_score" and (bound is not None or flight is not None):
             ax.legend(loc="upper left", fontsize=7)
+        if label_key in NON_NEGATIVE:
+            ax.set_ylim(bottom=0.0)
         ax.grid(axis="y", alpha=0.3)
-    fig.suptitle(f"Evaluation: mean over seeds with {int(round(level * 100))} % t confidence intervals")
+    for ax in axes.flat[len(PLOTTED):]:
+        ax.axis("off")
+    fig.suptitle(f"Evaluation: {interval_note(num_seeds, level)}")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -209,10 +307,11 @@ def main(cfg: DictConfig) -> None:
 
 def evaluate(cfg: DictConfig, overrides: Sequence[str], out_dir: Path) -> None:
     torch.set_num_threads(int(cfg.num_threads))
-    config, seeds, configs = checked_inputs(cfg, overrides)
+    config, seeds, configs, paths = checked_inputs(cfg, overrides)
+    log = out_dir / "solver.log"  # HiGHS's log (the MILP planner, the flight-aware bound's LP)
     reward_key = f"episode_reward_{config.reward}"  # which reward episode_reward sums, in every output
     policies = list(configs)
-    built = {name: make_policy(name, UAVNavigationEnv(configs[name], num_envs=1, device=cfg.device, seed=seeds[0]), cfg)
+    built = {name: make_policy(name, UAVNavigationEnv(configs[name], num_envs=1, device=cfg.device, seed=seeds[0]), cfg, paths)
              for name in policies}  # fail early, before any episode
     flight_options = OmegaConf.to_container(cfg.flight_bound_options, resolve=True)
 
@@ -221,8 +320,9 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str], out_dir: Path) -> None:
     for name, policy in built.items():
         bar.set_postfix_str(name)
         start = time.perf_counter()
-        results[name] = evaluate_policy(policy, configs[name], seeds, cfg.device, level=cfg.level,
-                                        on_episode=lambda seed, values: bar.update(1))
+        with solver_log(log):
+            results[name] = evaluate_policy(policy, configs[name], seeds, cfg.device, level=cfg.level,
+                                            on_episode=lambda seed, values: bar.update(1))
         timings[name] = time.perf_counter() - start
     bar.close()
 
@@ -234,14 +334,15 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str], out_dir: Path) -> None:
     flight = None
     if cfg.flight_bound:  # shipped for the presets, else cached per config (outputs/cache/flight_bound)
         start = time.perf_counter()
-        flight = solve_flight_bound(config, **flight_options)
+        with solver_log(log):
+            flight = solve_flight_bound(config, **flight_options)
         timings["flight_bound"] = time.perf_counter() - start
 
     for r in results.values():
         r["per_seed"] = {reward_key if m == "episode_reward" else m: v for m, v in r["per_seed"].items()}
     metrics = [reward_key if m == "episode_reward" else m for m in METRICS]
     summary = {name: summarize(r["per_seed"], cfg.level) for name, r in results.items()}
-    trained = {name: training_record(cfg.checkpoints[name]) for name in policies if name in LEARNED}
+    trained = {name: training_record(paths[name]) for name in policies if name in LEARNED}
     with open(out_dir / "evaluation.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["policy", "seed", *metrics])
@@ -270,13 +371,17 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str], out_dir: Path) -> None:
         "command": " ".join(sys.argv),
     }
     dump_json(report, out_dir / "evaluation.json")
-    table = markdown_table(summary, bound, cfg.level, flight)
+    table = markdown_table(summary, bound, cfg.level, flight) + f"\n{interval_note(len(seeds), cfg.level)}.\n"
     (out_dir / "evaluation.md").write_text(table)
-    plot(summary, bound, out_dir / "evaluation.png", cfg.level, flight, reward_key)
+    plot(summary, bound, out_dir / "evaluation.png", cfg.level, flight, reward_key, len(seeds))
     print(table)
     for name, record in trained.items():
         print(training_line(name, record, summary[name][reward_key]["mean"], reward_key))
     print("wall time (s):", {k: round(v, 1) for k, v in timings.items()})
+    if log.is_file() and log.stat().st_size:
+        print(f"solver log (HiGHS): {log}")
+    elif log.is_file():
+        log.unlink()
     print(f"wrote {out_dir}/evaluation.{{csv,json,md,png}}")
 
 

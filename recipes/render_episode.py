@@ -2,7 +2,10 @@
 (``still=trajectory.png`` also draws the whole trajectories of the episode as one picture).
 
 The hall (walls, base stations), every UAV with the trail of its last ``trail`` slots, and the
-covered fraction so far; written with matplotlib's FuncAnimation and PillowWriter.
+covered fraction so far; written with matplotlib's FuncAnimation and PillowWriter. The episode is
+the one ``recipes/evaluate.py`` plays for the same checkpoint, env and seed (evaluation.seeded_episode:
+the env and the policy reseeded with ``seed``), so the score printed is evaluate's for that seed.
+The UAVs are drawn above the base-station markers (they take off there), as white-edged dots.
 """
 
 from __future__ import annotations
@@ -18,20 +21,21 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 from uav_torchrl.cli import run_or_exit  # noqa: E402
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
-from uav_torchrl.evaluation import run_episode  # noqa: E402
+from uav_torchrl.evaluation import seeded_episode  # noqa: E402
 from uav_torchrl.training import load_checkpoint, load_policy, register_configs  # noqa: E402
 
 register_configs()  # the _env_fields_unset config: env.<field>=... without +
 
 
 def render(cfg: DictConfig) -> str:
+    """Draw the episode; the line to print (its coverage score and the files written)."""
     torch.set_num_threads(1)
     ckpt = load_checkpoint(cfg.checkpoint)
     overrides = {k: v for k, v in OmegaConf.to_container(cfg.env or {}, resolve=True).items() if v is not None}
     config = UAVEnvConfig(**ckpt["env_config"]).replace(**overrides)
     env = UAVNavigationEnv(config, num_envs=1, seed=int(cfg.seed))
     policy = load_policy(cfg.checkpoint, env)
-    episode = run_episode(policy, env)
+    episode = seeded_episode(policy, env, int(cfg.seed))
     positions = episode["positions_m"][:, 0].cpu()  # [T + 1, K, 2]
     coverage = episode["coverage_curve"][0].cpu()  # [T + 1]
     walls = env.walls_m.reshape(-1, 4).cpu()
@@ -41,10 +45,12 @@ def render(cfg: DictConfig) -> str:
     for x0, y0, x1, y1 in walls.tolist():
         ax.plot([x0, x1], [y0, y1], color="k", lw=2)
     bs = env.bs_xy_m.cpu()
-    ax.scatter(bs[:, 0], bs[:, 1], marker="^", s=120, color="tab:red", label="base station", zorder=3)
+    ax.scatter(bs[:, 0], bs[:, 1], marker="^", s=120, facecolors="none", edgecolors="tab:red", linewidths=1.5,
+               label="base station", zorder=3)  # hollow and below the UAVs, which take off above it
     colours = plt.cm.tab20(torch.linspace(0, 1, config.num_uavs).numpy())
     trails = [ax.plot([], [], color=colours[k], lw=1, alpha=0.6)[0] for k in range(config.num_uavs)]
-    dots = ax.scatter(positions[0, :, 0], positions[0, :, 1], s=18, c=colours, zorder=4, label="UAV")
+    dots = ax.scatter(positions[0, :, 0], positions[0, :, 1], s=22, c=colours, edgecolors="white", linewidths=0.5,
+                      zorder=5, label="UAV")
     ax.set_xlim(0, config.area_m)
     ax.set_ylim(0, config.area_m)
     ax.set_aspect("equal")
@@ -69,12 +75,14 @@ def render(cfg: DictConfig) -> str:
         draw(positions.shape[0] - 1)
         fig.savefig(cfg.still, dpi=2 * int(cfg.dpi))
     plt.close(fig)
-    return str(cfg.out) + (f" and {cfg.still}" if cfg.get("still") else "")
+    score = float(episode["coverage_score"][0])
+    return (f"coverage_score {score:.4f} (seed {int(cfg.seed)}); wrote {cfg.out}"
+            + (f" and {cfg.still}" if cfg.get("still") else ""))
 
 
 @hydra.main(config_path="../configs", config_name="render_episode", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    print(f"wrote {run_or_exit(render, cfg)}")
+    print(run_or_exit(render, cfg))
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ from uav_torchrl.cli import run_or_exit
 
 ROOT = Path(__file__).resolve().parents[1]
 NAVIGATOR = str(ROOT / "checkpoints" / "navigator_paper_hall.pt")
+TEAM = str(ROOT / "checkpoints" / "team_navigator_paper_hall.pt")
 SLOW_S = 60.0  # an error reported later than this came after long work (training: minutes)
 
 
@@ -66,6 +67,20 @@ def _cases():
         cases.append(("evaluate", evaluate + args, words, name))
     cases.append(("evaluate", ["policies=[dqn]", "checkpoints.dqn={NOWHERE}"],
                   ["checkpoints.dqn", "{NOWHERE}", "does not exist"], "missing_checkpoint"))
+    names = {  # issue 32: the team navigator is team, dqn a Q-network; checkpoints is a mapping of one path each
+        "team_as_dqn": (["policies=[dqn]", f"checkpoints.dqn={TEAM}"], ["checkpoints.dqn=", "team navigator", "name it team"]),
+        "dqn_as_team": (["policies=[team]", f"checkpoints.team={NAVIGATOR}"], ["checkpoints.team=", "DQN", "name it dqn"]),
+        "checkpoints_string": (["policies=[dqn]", f"checkpoints={TEAM}"],
+                               ["checkpoints=", "mapping", f"'checkpoints={{team: {TEAM}}}'"]),
+        "checkpoint_key": ([f"checkpoint={TEAM}"], ["checkpoint=", f"'checkpoints={{team: {TEAM}}}'", "policies=[team]"]),
+        "checkpoint_unused": (["policies=[lloyd]", f"checkpoints.team={TEAM}"], ["checkpoints.team=", "not in policies"]),
+        "checkpoints_list": (["policies=[team]", f"checkpoints={{team: [{TEAM},{TEAM}]}}"], ["checkpoints.team=", "one path"]),
+        "team_without_checkpoint": (["policies=[team]"], ["checkpoints.team=None", "model=team"]),
+        "one_unknown_name": (["policies=lloid"], ["policies=['lloid']", "unknown policy 'lloid'"]),
+        "policy_twice": (["policies=[lloyd,lloyd]"], ["policies=", "twice"]),
+    }
+    for name, (args, words) in names.items():
+        cases.append(("evaluate", ["seeds=1", "upper_bound=false", "flight_bound=false", *args], words, name))
     cases.append(("evaluate", ["env=nosuch"], ["env/nosuch", "Available options"], "unknown_preset"))  # Hydra's own error
     cases.append(("evaluate", ["policies=[dqn]", f"checkpoints.dqn={NAVIGATOR}", "env.observation=rss"],
                   ["observation", "'local'", "'rss'"], "navigator_rss"))

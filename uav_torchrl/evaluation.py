@@ -9,8 +9,11 @@ evaluated with it or in which order.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable, Sequence
+import os
+import sys
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import torch
@@ -118,9 +121,25 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> dict[str, float]:
     return {"mean": mean, "std": std, "half_width": half, "ci_low": mean - half, "ci_high": mean + half, "n": n}
 
 
-def summarize(per_seed: dict[str, Sequence[float]], level: float = 0.95) -> dict[str, dict[str, float]]:
-    """mean_ci for every metric of a ``{metric: per-seed values}`` mapping."""
-    return {name: mean_ci(values, level) for name, values in per_seed.items()}
+NON_NEGATIVE = ("coverage_score", "fairness", "crash_rate", "energy_m", "convergence_time_s", "convergence_steps")
+"""The metrics that cannot be negative: their intervals are clipped at 0 (``summarize``)."""
+
+
+def clipped_at_zero(stats: dict[str, float]) -> dict[str, float]:
+    """A mean_ci whose ci_low is raised to 0 when it lies below (a non-negative quantity); the
+    result says so in ``"clipped": True``. half_width keeps the t interval's half width."""
+    low = stats["ci_low"]
+    if not math.isfinite(low) or low >= 0.0:
+        return {**stats, "clipped": False}
+    return {**stats, "ci_low": 0.0, "clipped": True}
+
+
+def summarize(per_seed: dict[str, Sequence[float]], level: float = 0.95,
+              non_negative: Sequence[str] = NON_NEGATIVE) -> dict[str, dict[str, float]]:
+    """mean_ci for every metric of a ``{metric: per-seed values}`` mapping, the intervals of the
+    ``non_negative`` metrics clipped at 0 (``clipped_at_zero``)."""
+    out = {name: mean_ci(values, level) for name, values in per_seed.items()}
+    return {name: clipped_at_zero(s) if name in non_negative else s for name, s in out.items()}
 
 
 @torch.no_grad()
@@ -164,6 +183,15 @@ def run_episode(policy: TensorDictModuleBase, env: UAVNavigationEnv) -> dict[str
     }
 
 
+def seeded_episode(policy: TensorDictModuleBase, env: UAVNavigationEnv, seed: int) -> dict[str, torch.Tensor]:
+    """``run_episode`` from ``seed``: the env and (when it has ``set_seed``) the policy are reseeded
+    with it first, so that every driver (evaluate, render, figures) plays the same episode of a seed."""
+    env.set_seed(int(seed))
+    if hasattr(policy, "set_seed"):
+        policy.set_seed(int(seed))
+    return run_episode(policy, env)
+
+
 def evaluate_policy(
     policy: TensorDictModuleBase,
     config: UAVEnvConfig,
@@ -196,10 +224,7 @@ def evaluate_policy(
     env = UAVNavigationEnv(config, num_envs=1, device=device, seed=seeds[0])
     per_seed: dict[str, list[float]] = {name: [] for name in METRICS}
     for seed in seeds:
-        env.set_seed(seed)
-        if hasattr(policy, "set_seed"):
-            policy.set_seed(seed)
-        result = run_episode(policy, env)
+        result = seeded_episode(policy, env, seed)
         values = {name: float(result[name][0]) for name in METRICS}
         for name in METRICS:
             per_seed[name].append(values[name])
@@ -216,6 +241,7 @@ def evaluate_policy(
 
 POLICY_INPUTS = {
     "dqn": ("observation", "view_size", "view_cell_m", "coarse_view_size", "coarse_cell_m", "num_actions"),
+    "team": (),  # goals turned into moves inside the policy: it flies any discrete-action env as it is
     "drl_ec3": ("action_mode", "state"),
 }
 """The env fields a learned policy's network reads or writes (its observation, views, state,
@@ -231,7 +257,56 @@ def policy_config(config: UAVEnvConfig, trained: dict[str, Any], fields: Sequenc
 
 
 def interval_text(stats: dict[str, float], digits: int = 3) -> str:
-    """``"0.341 ± 0.012"`` (mean ± half width of a mean_ci), or ``"0.341 (n = 1)"`` when there is no interval."""
+    """``"0.341 ± 0.012"`` (mean ± half width of a mean_ci), ``"0.004 (0 to 0.010)"`` when the interval
+    was clipped at 0, or ``"0.341 (n = 1)"`` when there is no interval."""
     if stats.get("n", 0) < 2 or not math.isfinite(stats["half_width"]):
         return f"{stats['mean']:.{digits}f} (n = {stats.get('n', 1)})"
+    if stats.get("clipped"):
+        return f"{stats['mean']:.{digits}f} (0 to {stats['ci_high']:.{digits}f})"
     return f"{stats['mean']:.{digits}f} ± {stats['half_width']:.{digits}f}"
+
+
+def checkpoint_kind(ckpt: dict[str, Any]) -> str:
+    """What a training checkpoint (``load_checkpoint``'s dict) holds, as evaluate names it: ``"team"``
+    (the team navigator: model_cfg name "team"), ``"drl_ec3"`` (DDPG: algorithm "drl_ec3") or
+    ``"dqn"`` (a Q-network: the paper's DQN, the navigator, a plug-in)."""
+    if ckpt.get("algorithm") == "drl_ec3":
+        return "drl_ec3"
+    return "team" if (ckpt.get("model_cfg") or {}).get("name") == "team" else "dqn"
+
+
+@contextlib.contextmanager
+def solver_log(path: str | os.PathLike) -> Iterator[None]:
+    """Within it, what C code writes to the process's stdout (HiGHS's solver log) is appended to
+    ``path``; Python's ``print`` still reaches the screen."""
+    try:
+        python_on_fd1 = sys.stdout.fileno() == 1
+    except (AttributeError, OSError, ValueError):  # pytest's capture, a StringIO: not the process's stdout
+        python_on_fd1 = False
+    sys.stdout.flush()
+    saved = os.dup(1)
+    python_stdout = sys.stdout
+    screen = open(os.dup(saved), "w", buffering=1) if python_on_fd1 else None
+    with open(path, "a") as log:
+        os.dup2(log.fileno(), 1)
+        if screen is not None:
+            sys.stdout = screen
+        try:
+            yield
+        finally:
+            _flush_c_stdio()
+            sys.stdout = python_stdout
+            os.dup2(saved, 1)
+            os.close(saved)
+            if screen is not None:
+                screen.close()
+
+
+def _flush_c_stdio() -> None:
+    """fflush(NULL): C's buffered stdout is written while it still points at the log."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no C library to ask (not on Linux / macOS)
+        pass
