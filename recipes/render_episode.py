@@ -10,6 +10,8 @@ The UAVs are drawn above the base-station markers (they take off there), as whit
 
 from __future__ import annotations
 
+import logging
+
 import hydra
 import matplotlib
 
@@ -24,6 +26,7 @@ from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
 from uav_torchrl.evaluation import seeded_episode  # noqa: E402
 from uav_torchrl.training import load_checkpoint, load_policy, register_configs  # noqa: E402
 
+logging.getLogger("matplotlib.animation").setLevel(logging.WARNING)  # no INFO line per GIF on the screen
 register_configs()  # the _env_fields_unset config: env.<field>=... without +
 
 
@@ -45,14 +48,16 @@ def render(cfg: DictConfig) -> str:
     for x0, y0, x1, y1 in walls.tolist():
         ax.plot([x0, x1], [y0, y1], color="k", lw=2)
     bs = env.bs_xy_m.cpu()
-    ax.scatter(bs[:, 0], bs[:, 1], marker="^", s=120, facecolors="none", edgecolors="tab:red", linewidths=1.5,
-               label="base station", zorder=3)  # hollow and below the UAVs, which take off above it
+    ax.scatter(bs[:, 0], bs[:, 1], marker="^", s=60, facecolors="none", edgecolors="tab:red", linewidths=1.2,
+               label="base station", zorder=3)  # small, hollow and below the UAVs, which take off above it
     colours = plt.cm.tab20(torch.linspace(0, 1, config.num_uavs).numpy())
     trails = [ax.plot([], [], color=colours[k], lw=1, alpha=0.6)[0] for k in range(config.num_uavs)]
-    dots = ax.scatter(positions[0, :, 0], positions[0, :, 1], s=22, c=colours, edgecolors="white", linewidths=0.5,
-                      zorder=5, label="UAV")
-    ax.set_xlim(0, config.area_m)
-    ax.set_ylim(0, config.area_m)
+    dots = ax.scatter(positions[0, :, 0], positions[0, :, 1], s=30, c=colours, edgecolors="k", linewidths=0.4,
+                      zorder=5, label="UAV", clip_on=False)
+    margin = 0.04 * config.area_m  # the UAVs take off above the base stations in the corners: keep them in view
+    ax.set_xlim(-margin, config.area_m + margin)
+    ax.set_ylim(-margin, config.area_m + margin)
+    ax.add_patch(plt.Rectangle((0, 0), config.area_m, config.area_m, fill=False, color="0.6", lw=0.8))
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -65,7 +70,7 @@ def render(cfg: DictConfig) -> str:
         for k, line in enumerate(trails):
             line.set_data(positions[start : t + 1, k, 0], positions[start : t + 1, k, 1])
         dots.set_offsets(positions[t])
-        title.set_text(f"t = {t * config.decision_interval_s:.0f} s, covered now {coverage[t]:.2f}, "
+        title.set_text(f"t = {t * config.decision_interval_s:.0f} s, {config.num_uavs} UAVs, covered now {coverage[t]:.2f}, "
                        f"score {episode['coverage_score'][0]:.3f} at the end")
         return [*trails, dots, title]
 

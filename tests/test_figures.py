@@ -12,6 +12,7 @@ their means, coverage scores lie in [0, 1].
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
@@ -112,7 +113,8 @@ def test_fig2a_reuses_given_checkpoints(tmp_path, cache):
     empty = tmp_path / "empty_cache"
     r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", empty, f"checkpoints={{dqn: {given[0]}}}",
                    "policies=[dqn,random]", "ranges_zones=[2.0]", "upper_bound=false", "flight_bound=false")
-    assert r["dqn_checkpoints"] == [str(given[0])]
+    assert r["dqn_checkpoints"] == [F.repo_relative(given[0])]  # relative to the repository, with its hash
+    assert r["checkpoint_sha256"][F.repo_relative(given[0])] == hashlib.sha256(given[0].read_bytes()).hexdigest()
     assert not empty.exists() or not any(empty.iterdir())
     assert {row["method"] for row in r["rows"]} == {"dqn", "random"}
 
@@ -129,7 +131,7 @@ def test_fig2a_draws_the_given_navigator_in_its_own_observation(tmp_path):
     empty = tmp_path / "empty_cache"
     r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", empty, f"checkpoints={{navigator: {shipped}}}",
                    "policies=[navigator]", "ranges_zones=[3.0]", "upper_bound=false", "flight_bound=false")
-    assert r["navigator_checkpoints"] == [str(shipped)] and not empty.exists()
+    assert r["navigator_checkpoints"] == ["checkpoints/navigator_paper_hall.pt"] and not empty.exists()
     (row,) = r["rows"]
     config = UAVEnvConfig.paper(episode_steps=30, observation="local", coverage_range_m=3.0 * ZONE_M)
     policy = load_policy(str(shipped), UAVNavigationEnv(config, num_envs=1, seed=0))
@@ -155,7 +157,7 @@ def test_fig2a_draws_the_given_team_navigator_on_the_plain_env(tmp_path):
     empty = tmp_path / "empty_cache"
     r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", empty, f"checkpoints={{team: {run / 'checkpoint.pt'}}}",
                    "policies=[team]", "ranges_zones=[2.0]", "upper_bound=false", "flight_bound=false")
-    assert r["team_checkpoints"] == [str(run / "best_policy.pt")] and not empty.exists()
+    assert r["team_checkpoints"] == [F.repo_relative(run / "best_policy.pt")] and not empty.exists()
     (row,) = r["rows"]
     config = UAVEnvConfig.paper(episode_steps=30, coverage_range_m=2.0 * ZONE_M)
     policy = load_policy(str(run / "best_policy.pt"), UAVNavigationEnv(config, num_envs=1, seed=0))
@@ -262,7 +264,7 @@ def test_fig3b_learning_rate(tmp_path, cache):
     from uav_torchrl.training import load_checkpoint
 
     for lr, paths in r["dqn_checkpoints"].items():
-        assert load_checkpoint(paths[0])["cfg"]["optim"]["lr"] == pytest.approx(float(lr))
+        assert load_checkpoint(str(ROOT / paths[0]))["cfg"]["optim"]["lr"] == pytest.approx(float(lr))
 
 
 @pytest.mark.slow  # 10 s: a figure recipe subprocess (make test-slow)
@@ -290,7 +292,7 @@ def test_ablation_losses(tmp_path, cache):
     from uav_torchrl.training import load_checkpoint
 
     for key, paths in r["dqn_checkpoints"].items():
-        ck = load_checkpoint(paths[0])
+        ck = load_checkpoint(str(ROOT / paths[0]))
         assert f"{ck['cfg']['loss']['name']}/{ck['env_config']['observation']}" == key
 
 
@@ -385,3 +387,24 @@ def test_quick_keeps_command_line_values_and_says_what_it_set():
     assert dict(out.env) == {"num_uavs": 12, "episode_steps": 30}  # the profile's field and the user's
     assert list(out.dqn.overrides)[-1] == "optim.lr=0.01" and len(out.dqn.overrides) > 1
     assert len(said) == 1 and "kept from the command line: seeds=2" in said[0] and "retrain=True" in said[0]
+
+
+def test_figure_json_paths_are_relative_to_the_repository(tmp_path):
+    """Absolute paths (whole strings, and inside the command line) become relative to the repository
+    root; other strings (a label with a slash, a URL) stay; each named checkpoint gets its sha256."""
+    root = tmp_path / "repo"
+    report = {"command": f"recipes/fig.py cache_dir={root}/cache 'checkpoints={{team: [{root}/a.pt,/elsewhere/b.pt]}}' url=https://x.org/y",
+              "team_checkpoints": [str(root / "a.pt")], "label": "mean F_m / T", "config": {"cache_dir": str(root / "c"),
+              "title": "area /m2 of the hall"}}
+    got = F.relative_paths(report, root)
+    assert got["command"] == ("recipes/fig.py cache_dir=cache 'checkpoints={team: [a.pt,"
+                              + os.path.relpath("/elsewhere/b.pt", root) + "]}' url=https://x.org/y")
+    assert got["team_checkpoints"] == ["a.pt"] and got["config"]["cache_dir"] == "c"
+    assert got["label"] == "mean F_m / T" and got["config"]["title"] == "area /m2 of the hall"  # not a whole path
+    ckpt = tmp_path / "x.pt"
+    ckpt.write_bytes(b"abc")
+    hashes = F.checkpoint_hashes({"dqn_checkpoints": {"0.001": [str(ckpt)]}, "team_runs": [str(tmp_path / "gone.pt")],
+                                  "summary": {"file": str(ckpt)}})
+    # sha256("abc"), the FIPS 180-2 test vector
+    assert hashes == {F.repo_relative(ckpt): "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad",
+                      F.repo_relative(tmp_path / "gone.pt"): None}

@@ -27,7 +27,9 @@ What every figure recipe does the same way lives here:
 - ``apply_style`` / ``SERIES`` / ``plot_band``: mean lines with 95 % t bands, one colour, marker
   and line style per method (Okabe-Ito palette, distinguishable in greyscale print).
 - ``write_outputs``: ``<name>.png``, ``<name>.csv`` (the plotted numbers) and ``<name>.json``
-  (resolved config, seeds, checkpoints, package versions, wall time, recipe summary).
+  (resolved config, seeds, checkpoints, package versions, wall time, recipe summary); its paths,
+  the command line's included, are relative to the repository (``relative_paths``) and
+  ``checkpoint_sha256`` holds each named checkpoint's sha256 (``checkpoint_hashes``).
 """
 
 from __future__ import annotations
@@ -66,10 +68,15 @@ from uav_torchrl.figures.checkpoints import (  # noqa: F401
     train_dqn,
 )
 from uav_torchrl.figures.outputs import (  # noqa: F401
+    REPO_ROOT,
     band,
+    checkpoint_hashes,
     evaluate,
     monotone_violations,
+    relative_paths,
+    repo_relative,
     roughness,
+    sha256_of,
     versions,
     write_csv,
     write_outputs,

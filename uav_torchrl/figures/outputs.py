@@ -4,8 +4,11 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import math
+import os
 import platform
+import re
 import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -73,10 +76,69 @@ def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]], columns: Sequ
             writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in columns})
 
 
+REPO_ROOT = Path(__file__).resolve().parents[2]
+"""The repository: the paths a figure's JSON records are relative to it."""
+
+_PATH_IN_TEXT = re.compile(r"(?<![\w.:/~-])/[^\s,;\[\]{}()'\"]+")  # an absolute path inside a command line
+
+
+def repo_relative(path: str | Path, root: str | Path = REPO_ROOT) -> str:
+    """An absolute ``path`` relative to ``root`` (``../runs/x`` when it lies outside); a relative one as it is."""
+    text = str(path)
+    return os.path.relpath(text, root) if os.path.isabs(text) else text
+
+
+def relative_paths(report: Any, root: str | Path = REPO_ROOT, text_keys: Sequence[str] = ("command",)) -> Any:
+    """``report`` (JSON-like) with every string that is an absolute path made ``repo_relative``, and
+    the absolute paths inside the ``text_keys`` strings (a command line) too."""
+    if isinstance(report, Mapping):
+        return {k: (_PATH_IN_TEXT.sub(lambda m: repo_relative(m.group(0), root), v) if k in text_keys and isinstance(v, str)
+                    else relative_paths(v, root, text_keys)) for k, v in report.items()}
+    if isinstance(report, (list, tuple)):
+        return [relative_paths(v, root, text_keys) for v in report]
+    if isinstance(report, str) and os.path.isabs(report) and not any(c.isspace() for c in report):
+        return repo_relative(report, root)
+    return report
+
+
+def sha256_of(path: str | Path) -> str | None:
+    """The file's sha256 (hex), or None when there is no such file."""
+    if not os.path.isfile(path):
+        return None
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def checkpoint_hashes(record: Mapping[str, Any]) -> dict[str, str | None]:
+    """{repo-relative path: sha256} of every checkpoint (a ``.pt`` path) that a figure's JSON names under
+    its ``*checkpoints`` and ``*runs`` keys, at any depth (lists, {learning rate: [paths]}, run records)."""
+    found: list[str] = []
+
+    def walk(value: Any) -> None:
+        if isinstance(value, (str, Path)) and str(value).endswith(".pt"):
+            found.append(str(value))
+        elif isinstance(value, Mapping):
+            for v in value.values():
+                walk(v)
+        elif isinstance(value, (list, tuple)):
+            for v in value:
+                walk(v)
+
+    for key, value in record.items():
+        if key.endswith("checkpoints") or key.endswith("runs"):
+            walk(value)
+    return {repo_relative(p): sha256_of(p) for p in dict.fromkeys(found)}
+
+
 def write_outputs(run_dir: str | Path, name: str, fig, rows: Sequence[Mapping[str, Any]], cfg: DictConfig,
                   reps: list[dict], start_time: float, columns: Sequence[str] | None = None,
                   **extra: Any) -> dict[str, str]:
-    """Write <name>.png, <name>.csv and <name>.json into run_dir; returns their paths."""
+    """Write <name>.png, <name>.csv and <name>.json into run_dir; returns their paths. The JSON's paths
+    (the command line's included) are relative to the repository, and ``checkpoint_sha256`` holds the
+    sha256 of each checkpoint it names (``checkpoint_hashes``)."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     png, csv_path, js = run_dir / f"{name}.png", run_dir / f"{name}.csv", run_dir / f"{name}.json"
@@ -95,9 +157,23 @@ def write_outputs(run_dir: str | Path, name: str, fig, rows: Sequence[Mapping[st
         "num_threads": torch.get_num_threads(),
         "command": " ".join(sys.argv),
         **extra,
+        "checkpoint_sha256": checkpoint_hashes(extra),
     }
+    report = relative_paths(_plain(report))
     dump_json(report, js, default=_json_default)
     return {"png": str(png), "csv": str(csv_path), "json": str(js)}
+
+
+def _plain(obj: Any) -> Any:
+    """``obj`` with tensors, configs and paths turned into JSON values (``_json_default``), so that
+    ``relative_paths`` sees every string."""
+    if isinstance(obj, Mapping):
+        return {k: _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if obj is None or isinstance(obj, (str, int, float, bool)):
+        return obj
+    return _plain(_json_default(obj))
 
 
 def _json_default(obj: Any) -> Any:
