@@ -193,6 +193,11 @@ def _figure_cases():
             cases.append(pytest.param(fig, args, words, id=f"{fig}-{name}"))
         override, key = MISSING_CKPT[fig]
         cases.append(pytest.param(fig, [override], [key, NOWHERE], id=f"{fig}-missing_checkpoint"))
+    for fig in FIGURES[:4]:  # a checkpoint of another kind than its key names (issue 32)
+        cases.append(pytest.param(fig, [f"checkpoints.dqn={TEAM}"], ["checkpoints.dqn=", "team navigator", "checkpoints.team"],
+                                  id=f"{fig}-team_as_dqn"))
+        cases.append(pytest.param(fig, [f"checkpoints.team=[{NAVIGATOR}]"], ["checkpoints.team=", "DQN", "checkpoints.dqn"],
+                                  id=f"{fig}-dqn_as_team"))
     return cases
 
 

@@ -84,6 +84,30 @@ def check_inputs(cfg: DictConfig) -> None:
         for path in [paths] if isinstance(paths, str) else paths or []:
             if not os.path.exists(path):
                 fail(f"checkpoints.{key}", path, "no such checkpoint")
+            check_kind(key, path)
+
+
+KIND_KEYS = {"team": "team", "drl_ec3": "drl_ec3"}
+"""The checkpoints.<key> that hold a team navigator or DRL-EC3; every other key (dqn, navigator, a
+learning rate, a loss/observation) holds a Q-network (evaluation.checkpoint_kind "dqn")."""
+
+
+def check_kind(key: str, path: str) -> None:
+    """A one-line ValueError when the checkpoint given as ``checkpoints.<key>`` (a run's checkpoint.pt
+    stands for the policy it selected) holds another kind of policy than the key names."""
+    from uav_torchrl.evaluation import checkpoint_kind
+    from uav_torchrl.figures.checkpoints import selected_policy
+    from uav_torchrl.training import load_checkpoint
+
+    try:
+        kind = checkpoint_kind(load_checkpoint(selected_policy(path)))
+    except ValueError as exc:
+        fail(f"checkpoints.{key}", path, str(exc))
+    expected = KIND_KEYS.get(key, "dqn")
+    if kind != expected:
+        words = {"team": "a team navigator", "dqn": "a DQN (Q-network)", "drl_ec3": "a DRL-EC3 (DDPG)"}
+        right = next((k for k, v in KIND_KEYS.items() if v == kind), "dqn (or navigator)")
+        fail(f"checkpoints.{key}", path, f"{words[kind]} checkpoint: give it as checkpoints.{right}")
 
 
 def replicates(cfg: DictConfig) -> list[dict[str, Any]]:
