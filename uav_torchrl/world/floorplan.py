@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,11 +42,13 @@ def _resolve(name_or_path: str) -> Path:
     return path
 
 
-def load_floorplan(name_or_path: str, area_m: float) -> Floorplan:
+def load_floorplan(name_or_path: str, area_m: float, grid_size: int = 32) -> Floorplan:
     """Load a built-in floor plan by name or a YAML file by path, scaled to a hall of side area_m.
 
     The file holds ``area_m`` (the side its coordinates refer to) and ``walls``, a list of
-    [x0, y0, x1, y1] in metres. Raises ValueError naming the field for any malformed content.
+    [x0, y0, x1, y1] in metres. Raises ValueError naming the field for any malformed content. A
+    file with a room that no UAV can reach on the ``grid_size`` zone grid (``unreachable_rooms``)
+    is loaded with one line ``warning: ...`` on stderr naming the room's zones (once per process).
     """
     path = _resolve(name_or_path)
     try:
@@ -77,7 +80,52 @@ def load_floorplan(name_or_path: str, area_m: float) -> Floorplan:
             raise ValueError(
                 f"floorplan file {path}: a wall passes within {START_CLEARANCE_M} m of the base-station corner {corner}"
             )
+    if path.parent != FLOORPLAN_DIR:  # the built-in plans are checked by the tests
+        warn_unreachable(path, walls_m, float(area_m), grid_size)
     return Floorplan(name=str(data.get("name", path.stem)), area_m=float(area_m), walls_m=walls_m)
+
+
+def unreachable_rooms(walls_m: torch.Tensor, area_m: float, grid_size: int) -> list[list[int]]:
+    """The rooms no UAV can reach: groups of zones (index row * G + column, ascending) joined to each
+    other but to neither base-station corner's zone (0 and G * G - 1) by zone-to-zone moves
+    (``geodesic.zone_distances``: 4-adjacent zones whose centres' segment touches no wall). [] when
+    every zone can be reached."""
+    from uav_torchrl.world.geodesic import UNREACHABLE, zone_distances
+
+    dist = zone_distances(walls_m, area_m, grid_size)
+    left = (dist[0] >= UNREACHABLE) & (dist[-1] >= UNREACHABLE)
+    rooms = []
+    while bool(left.any()):
+        first = int(left.nonzero()[0, 0])
+        room = left & (dist[first] < UNREACHABLE)
+        rooms.append(room.nonzero()[:, 0].tolist())
+        left &= ~room
+    return rooms
+
+
+def room_text(zones: list[int], grid_size: int) -> str:
+    """``"4 zones in rows 2-3, columns 5-6 (zones 69, 70, 101, 102)"``: where a room of zone indices lies."""
+    rows, cols = [z // grid_size for z in zones], [z % grid_size for z in zones]
+    listed = ", ".join(str(z) for z in zones[:6]) + (", ..." if len(zones) > 6 else "")
+    return (f"{len(zones)} zone{'s' if len(zones) > 1 else ''} in rows {min(rows)}-{max(rows)}, "
+            f"columns {min(cols)}-{max(cols)} (zone{'s' if len(zones) > 1 else ''} {listed})")
+
+
+_WARNED: set[tuple] = set()
+
+
+def warn_unreachable(path: Path, walls_m: torch.Tensor, area_m: float, grid_size: int) -> list[list[int]]:
+    """One line ``warning: ...`` on stderr (once per plan and grid in a process) when the plan has
+    rooms no UAV can reach; returns them (``unreachable_rooms``)."""
+    key = (str(path), area_m, grid_size, tuple(walls_m.flatten().tolist()))
+    rooms = unreachable_rooms(walls_m, area_m, grid_size)
+    if rooms and key not in _WARNED:
+        _WARNED.add(key)
+        print(f"warning: floorplan file {path}: {len(rooms)} room{'s' if len(rooms) > 1 else ''} no UAV can reach "
+              f"from the base-station corners (on the {grid_size} x {grid_size} zone grid): "
+              + "; ".join(room_text(r, grid_size) for r in rooms[:4]) + ("; ..." if len(rooms) > 4 else "")
+              + " (its zones count in the coverage score of every policy)", file=sys.stderr, flush=True)
+    return rooms
 
 
 def point_segment_distance_m(point_m: torch.Tensor, walls_m: torch.Tensor) -> torch.Tensor:
