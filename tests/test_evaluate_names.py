@@ -120,3 +120,26 @@ def test_render_and_evaluate_play_the_same_episode_of_a_seed():
     evaluated = evaluate_policy(load_policy(TEAM, env), config, [seed])["mean"]["coverage_score"]
     assert rendered == evaluated
     assert 0.0 < rendered < 1.0 and math.isfinite(rendered)
+
+
+def test_summarize_runs_names_each_runs_policy(tmp_path):
+    """One row per (policy, loss, observation): the team navigator's runs are `team` (model.name in the
+    run's config.yaml), the paper network's `dqn`; coverage 0.30 and 0.40 give 0.350 ± 0.071
+    (sample std sqrt(0.005))."""
+    import json
+
+    spec = importlib.util.spec_from_file_location("recipe_summarize_runs", ROOT / "recipes" / "summarize_runs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    runs = {"team_s0": ("team", "mappo", 0, 0.30), "team_s1": ("team", "mappo", 1, 0.40), "dqn_s0": ("paper", "dqn", 0, 0.2),
+            "nav_s0": ("navigator", "dqn", 0, 0.33)}
+    for name, (model, loss, seed, cov) in runs.items():
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "config.yaml").write_text(f"model:\n  name: {model}\nseed: {seed}\n")
+        (tmp_path / name / "metrics.json").write_text(json.dumps(
+            {"loss": loss, "observation": "rss", "seed": seed, "coverage_score": cov, "fairness": 0.5,
+             "episode_reward": 1.0, "crash_rate": 0.0, "train_time_s": 10.0}))
+    table = module.summarize(tmp_path).splitlines()
+    assert table[0].startswith("| policy | loss | observation |")
+    assert [row.split(" | ")[0] for row in table[2:]] == ["| dqn", "| navigator", "| team"]
+    assert table[4].startswith("| team | mappo | rss | 0,1 | 0.350 ± 0.071 |")
