@@ -11,9 +11,7 @@ epoch, mean, ci_low, ci_high, n) and series=final (loss, observation, coverage /
 
 from __future__ import annotations
 
-import time
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from uav_torchrl import figures as F
@@ -84,14 +82,11 @@ def figure(cfg: DictConfig) -> None:
     ax2.set_title("(b) final coverage" + (", bars: 95 % t interval" if len(reps) > 1 else ", 1 seed (no interval)"))
     ax2.set_ylim(bottom=0)
     fig.tight_layout()
-    paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start, columns=COLUMNS,
-                            dqn_checkpoints=ckpts, summary=summary)
-    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
+    F.finish(run_dir, NAME, fig, rows, cfg, reps, start, columns=COLUMNS,
+             dqn_checkpoints=ckpts, summary=summary)
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    run_or_exit(figure, cfg)
+main = F.figure_main(NAME, figure)
 
 
 if __name__ == "__main__":

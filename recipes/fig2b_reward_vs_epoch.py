@@ -13,9 +13,7 @@ ci_low, ci_high, n. Each method's reward is its own training reward (the JSON's 
 
 from __future__ import annotations
 
-import time
 
-import hydra
 from omegaconf import DictConfig
 
 from uav_torchrl import figures as F
@@ -107,13 +105,12 @@ def figure(cfg: DictConfig) -> None:
     fig.tight_layout()
 
     summary = {method: reward_summary(stats[method, "train_reward"], cfg.paper_knee_epoch) for method in with_reward}
-    paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start,
-                            columns=["method", "series", "epoch", "frames", "mean", "ci_low", "ci_high", "n"],
-                            dqn_checkpoints=runs["dqn"], navigator_checkpoints=runs.get("navigator"),
-                            team_checkpoints=runs.get("team"), runs=meta["dqn"], navigator_runs=meta.get("navigator"),
-                            team_runs=meta.get("team"), summary=summary)
+    F.finish(run_dir, NAME, fig, rows, cfg, reps, start,
+             columns=["method", "series", "epoch", "frames", "mean", "ci_low", "ci_high", "n"],
+             dqn_checkpoints=runs["dqn"], navigator_checkpoints=runs.get("navigator"),
+             team_checkpoints=runs.get("team"), runs=meta["dqn"], navigator_runs=meta.get("navigator"),
+             team_runs=meta.get("team"), summary=summary)
     print(f"summary {summary}")
-    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
 
 
 def reward_summary(curve: tuple[list[float], list[dict]], knee_epoch: float) -> dict:
@@ -133,9 +130,7 @@ def reward_summary(curve: tuple[list[float], list[dict]], knee_epoch: float) -> 
     }
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    run_or_exit(figure, cfg)
+main = F.figure_main(NAME, figure)
 
 
 if __name__ == "__main__":

@@ -12,9 +12,7 @@ Writes fig2c_trajectory.{png,csv,json}. CSV rows have a `panel` column:
 
 from __future__ import annotations
 
-import time
 
-import hydra
 from omegaconf import DictConfig
 
 from uav_torchrl import figures as F
@@ -139,15 +137,12 @@ def figure(cfg: DictConfig) -> None:
 
     summary = {m: {"final_distance_m": curves[(m, "distance")][-1]["mean"],
                    "coverage_score": sum(r["coverage_score"] for r in runs[m]) / len(runs[m])} for m in methods}
-    paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start, columns=COLUMNS,
-                            env_config=config.to_dict(), **learned.record(), summary=summary)
+    F.finish(run_dir, NAME, fig, rows, cfg, reps, start, columns=COLUMNS,
+             env_config=config.to_dict(), **learned.record(), summary=summary)
     print(f"summary {summary}")
-    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    run_or_exit(figure, cfg)
+main = F.figure_main(NAME, figure)
 
 
 if __name__ == "__main__":

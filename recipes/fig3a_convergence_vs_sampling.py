@@ -11,9 +11,7 @@ steps, coverage_mean / ci, n, per-seed convergence times).
 
 from __future__ import annotations
 
-import time
 
-import hydra
 from omegaconf import DictConfig
 
 from uav_torchrl import figures as F
@@ -47,14 +45,11 @@ def figure(cfg: DictConfig) -> None:
         note += f" DRL-EC3 {learned.drl_ec3_status}."
     fig.tight_layout()
     fig.text(0.01, -0.01, note, fontsize=7, va="top")
-    paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start, columns=F.SWEEP_COLUMNS,
-                            env_config=learned.base.to_dict(), **learned.record(), summary=summary)
-    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
+    F.finish(run_dir, NAME, fig, rows, cfg, reps, start, columns=F.SWEEP_COLUMNS,
+             env_config=learned.base.to_dict(), **learned.record(), summary=summary)
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    run_or_exit(figure, cfg)
+main = F.figure_main(NAME, figure)
 
 
 if __name__ == "__main__":

@@ -11,9 +11,7 @@ reward_mean, reward_ci_low, reward_ci_high).
 
 from __future__ import annotations
 
-import time
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from uav_torchrl import figures as F
@@ -70,14 +68,11 @@ def figure(cfg: DictConfig) -> None:
     axes[2].legend(loc="lower right")
     fig.tight_layout()
     columns = ["series", "learning_rate", *F.SWEEP_COLUMNS, "epoch", "reward_mean", "reward_ci_low", "reward_ci_high"]
-    paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start, columns=columns,
-                            dqn_checkpoints=ckpts, summary=summary)
-    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
+    F.finish(run_dir, NAME, fig, rows, cfg, reps, start, columns=columns,
+             dqn_checkpoints=ckpts, summary=summary)
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    run_or_exit(figure, cfg)
+main = F.figure_main(NAME, figure)
 
 
 if __name__ == "__main__":

@@ -10,9 +10,7 @@ step_length_m_at_1s, one row per speed and sampling duration.
 
 from __future__ import annotations
 
-import time
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from uav_torchrl import figures as F
@@ -55,15 +53,12 @@ def figure(cfg: DictConfig) -> None:
     mode = "one DQN per speed" if cfg.retrain else "10 km/h DQN at every speed"
     F.label_sweep_axes(axes, cfg.horizon_s, f"Fig. 3(c): DQN at five UAV speeds ({mode})", len(reps))
     fig.tight_layout()
-    paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start,
-                            columns=["speed_kmh", "step_length_m_at_1s", *F.SWEEP_COLUMNS],
-                            dqn_checkpoints=ckpts, summary=summary)
-    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
+    F.finish(run_dir, NAME, fig, rows, cfg, reps, start,
+             columns=["speed_kmh", "step_length_m_at_1s", *F.SWEEP_COLUMNS],
+             dqn_checkpoints=ckpts, summary=summary)
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    run_or_exit(figure, cfg)
+main = F.figure_main(NAME, figure)
 
 
 if __name__ == "__main__":

@@ -46,6 +46,21 @@ def write_floorplan(tmp_path: Path):
     return write
 
 
+# malformed floor-plan files (a dict is dumped as YAML, a str written as it is; the file's area_m is
+# 100 m) and a word the one-line ValueError must hold: test_world loads them, test_env builds envs on them
+MALFORMED_PLANS = {
+    "not a mapping": ("- [0, 0, 1, 1]\n", "mapping"),
+    "missing walls": ({"area_m": 100}, "walls=None"),
+    "three numbers": ({"area_m": 100, "walls": [[10, 50, 90]]}, "walls[0]=[10, 50, 90]"),
+    "outside": ({"area_m": 100, "walls": [[50, 20, 50, 120]]}, "walls[0]=[50, 20, 50, 120]"),
+    "zero length": ({"area_m": 100, "walls": [[30, 40, 30, 40]]}, "walls[0]=[30, 40, 30, 40]"),
+    "invalid yaml": ("area_m: 100\nwalls: [[1, 2\n", "YAML"),
+    "bad area": ({"area_m": -5, "walls": []}, "area_m=-5"),
+    "near a corner": ({"area_m": 100, "walls": [[3, 3, 3, 40]]}, "corner"),
+    "not numbers": ({"area_m": 100, "walls": [["a", 1, 2, 3]]}, "walls[0]"),
+}
+
+
 TINY_TEAM = ["model=team", "env=small", "logger=none", "collector.num_envs=2", "collector.frames_per_batch=40",
              "collector.total_frames=80", "eval.every_frames=80", "eval.num_seeds=1", "eval.final_episodes=1",
              "checkpoint.every_frames=80", "model.dim=16", "model.conv_channels=4", "env.episode_steps=20"]
@@ -66,3 +81,34 @@ def tiny_team_config():
             return compose("dqn_train", overrides=[*TINY_TEAM, *overrides])
 
     return make
+
+
+def random_continuous_moves(env, seed: int, steps: int = 15):
+    """``steps`` random continuous moves of ``env`` (heading uniform in [-pi, pi), fraction of a step in
+    [0, 1)) from a reset with ``seed``; each checked never to cross a wall nor leave the hall.
+
+    Yields (before, target, after, blocked, next): positions [B, K, 2] before the move, where the
+    full commanded move ends, after it; blocked [B, K] bool, the commanded segment touches a wall or
+    leaves the hall (by hand, from the geometry); the step's "next" TensorDict.
+    """
+    import math
+
+    from uav_torchrl.world import crosses_walls
+
+    env.set_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    td = env.reset()
+    step_m, area_m = env.config.step_length_m, env.config.area_m
+    for _ in range(steps):
+        u = torch.rand(*td["agents", "position_m"].shape[:-1], 2, generator=gen)
+        action = torch.stack([(2 * u[..., 0] - 1) * math.pi, u[..., 1]], -1)
+        before = td["agents", "position_m"].clone()
+        td["agents", "action"] = action
+        td = env.step(td)["next"]
+        after = td["agents", "position_m"]
+        assert not crosses_walls(before, after, env.walls_m).any()
+        assert ((after >= 0) & (after <= area_m)).all()
+        heading = torch.stack([torch.cos(action[..., 0]), torch.sin(action[..., 0])], -1)
+        target = before + (action[..., 1] * step_m)[..., None] * heading
+        blocked = crosses_walls(before, target, env.walls_m) | ((target < 0) | (target > area_m)).any(-1)
+        yield before, target, after, blocked, td

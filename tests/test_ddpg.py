@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
+from conftest import random_continuous_moves
 from hypothesis import strategies as st
 
 from uav_torchrl.envs import UAVNavigationEnv
-from uav_torchrl.world import crosses_walls
 
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 _ENVS: dict[str, UAVNavigationEnv] = {}
@@ -33,29 +33,13 @@ def continuous_env(floorplan: str) -> UAVNavigationEnv:
 @settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(floorplan=st.sampled_from(["paper_hall", "maze"]), seed=st.integers(0, 2**31 - 1))
 def test_continuous_moves_never_cross_walls(floorplan, seed):
-    env = continuous_env(floorplan)
-    env.set_seed(seed)
-    gen = torch.Generator().manual_seed(seed)
-    td = env.reset()
-    step_m = env.config.step_length_m
-    for _ in range(15):
-        u = torch.rand(8, 6, 2, generator=gen)
-        action = torch.stack([(2 * u[..., 0] - 1) * math.pi, u[..., 1]], -1)
-        before = td["agents", "position_m"].clone()
-        td["agents", "action"] = action
-        td = env.step(td)["next"]
-        after = td["agents", "position_m"]
-        # never through a wall, never outside the hall
-        assert not crosses_walls(before, after, env.walls_m).any()
-        assert ((after >= 0) & (after <= env.config.area_m)).all()
-        # either the full commanded displacement (by hand: fraction * step * (cos, sin)) or no move
-        target = before + (action[..., 1] * step_m)[..., None] * torch.stack(
-            [torch.cos(action[..., 0]), torch.sin(action[..., 0])], -1)
+    # never through a wall, never outside the hall (checked in random_continuous_moves); either the
+    # full commanded displacement (by hand: fraction * step * (cos, sin)) or no move
+    for before, target, after, blocked, td in random_continuous_moves(continuous_env(floorplan), seed):
         moved = torch.isclose(after, target, atol=1e-3).all(-1)
         stayed = torch.isclose(after, before, atol=1e-6).all(-1)
         assert (moved | stayed).all()
         # a cancelled move is one whose segment leaves the hall or touches a wall
-        blocked = crosses_walls(before, target, env.walls_m) | ((target < 0) | (target > env.config.area_m)).any(-1)
         assert torch.equal(td["agents", "crashed"], blocked)
         assert stayed[blocked].all()
 

@@ -7,11 +7,12 @@ import math
 import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
+from conftest import random_continuous_moves
 from hypothesis import strategies as st
 
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv, state_size
 from uav_torchrl.envs import ec3
-from uav_torchrl.world import border_hit_fraction, clip_move, crosses_walls, first_wall_hit_fraction
+from uav_torchrl.world import border_hit_fraction, clip_move, first_wall_hit_fraction
 
 WALL = torch.tensor([[50.0, 0.0, 50.0, 100.0]])  # x = 50, the full height of a 100 m area
 
@@ -128,26 +129,11 @@ def test_clipped_moves_never_cross_walls(floorplan, seed):
             num_envs=8, num_uavs=6, num_antennas=4, floorplan=floorplan, action_mode="continuous",
             wall_rule="clip", start="random", speed_kmh=72.0, episode_steps=1000, seed=0,
         )
-    env = _HALL[floorplan]
-    env.set_seed(seed)
-    gen = torch.Generator().manual_seed(seed)
-    td = env.reset()
-    step_m = env.config.step_length_m
-    for _ in range(15):
-        u = torch.rand(8, 6, 2, generator=gen)
-        action = torch.stack([(2 * u[..., 0] - 1) * math.pi, u[..., 1]], -1)
-        before = td["agents", "position_m"].clone()
-        td["agents", "action"] = action
-        td = env.step(td)["next"]
-        after = td["agents", "position_m"]
-        assert not crosses_walls(before, after, env.walls_m).any()
-        assert ((after >= 0) & (after <= env.config.area_m)).all()
-        heading = torch.stack([torch.cos(action[..., 0]), torch.sin(action[..., 0])], -1)
-        target = before + (action[..., 1] * step_m)[..., None] * heading
+    for before, target, after, blocked, td in random_continuous_moves(_HALL[floorplan], seed):
+        heading = (target - before) / torch.linalg.vector_norm(target - before, dim=-1, keepdim=True).clamp_min(1e-12)
         flown = torch.linalg.vector_norm(after - before, dim=-1)
-        assert (flown <= action[..., 1] * step_m + 1e-3).all()
+        assert (flown <= torch.linalg.vector_norm(target - before, dim=-1) + 1e-3).all()
         # the UAV moved along its heading: after - before is flown x heading
         torch.testing.assert_close(after - before, flown[..., None] * heading, atol=1e-3, rtol=0)
-        blocked = crosses_walls(before, target, env.walls_m) | ((target < 0) | (target > env.config.area_m)).any(-1)
         assert torch.equal(td["agents", "crashed"], blocked)
         assert torch.isclose(after, target, atol=1e-3).all(-1)[~blocked].all()

@@ -53,6 +53,12 @@ def run_recipe(name: str, out: Path, cache: Path, *extra: str) -> dict:
     return report
 
 
+def recipe_table(name: str, out: Path, cache: Path, *extra: str) -> tuple[dict, dict, list[dict]]:
+    """run_recipe's report, its resolved config and its CSV rows."""
+    r = run_recipe(name, out, cache, *extra)
+    return r, r["config"], r["rows"]
+
+
 def num(row: dict, key: str) -> float:
     return float(row[key]) if row[key] != "" else math.nan
 
@@ -244,8 +250,7 @@ def check_sweep(rows: list[dict], horizon_s: float) -> None:
 
 @pytest.mark.slow  # 12 s: a figure recipe subprocess (make test-slow)
 def test_fig3a_convergence_vs_sampling(tmp_path, cache):
-    r = run_recipe("fig3a_convergence_vs_sampling", tmp_path, cache)
-    cfg, rows = r["config"], r["rows"]
+    r, cfg, rows = recipe_table("fig3a_convergence_vs_sampling", tmp_path, cache)
     assert {row["method"] for row in rows} == set(cfg["policies"])
     assert len(rows) == len(cfg["policies"]) * len(cfg["dts_s"])
     check_sweep(rows, cfg["horizon_s"])
@@ -253,8 +258,7 @@ def test_fig3a_convergence_vs_sampling(tmp_path, cache):
 
 @pytest.mark.slow  # 10 s: a figure recipe subprocess (make test-slow)
 def test_fig3b_learning_rate(tmp_path, cache):
-    r = run_recipe("fig3b_learning_rate", tmp_path, cache)
-    cfg, rows = r["config"], r["rows"]
+    r, cfg, rows = recipe_table("fig3b_learning_rate", tmp_path, cache)
     conv = [row for row in rows if row["series"] == "convergence"]
     assert {num(row, "learning_rate") for row in conv} == set(cfg["learning_rates"])
     assert len(conv) == len(cfg["learning_rates"]) * len(cfg["dts_s"])
@@ -269,8 +273,7 @@ def test_fig3b_learning_rate(tmp_path, cache):
 
 @pytest.mark.slow  # 10 s: a figure recipe subprocess (make test-slow)
 def test_fig3c_uav_speed(tmp_path, cache):
-    r = run_recipe("fig3c_uav_speed", tmp_path, cache)
-    cfg, rows = r["config"], r["rows"]
+    r, cfg, rows = recipe_table("fig3c_uav_speed", tmp_path, cache)
     assert {num(row, "speed_kmh") for row in rows} == set(cfg["speeds_kmh"])
     for row in rows:
         assert num(row, "step_length_m_at_1s") == pytest.approx(num(row, "speed_kmh") / 3.6)
@@ -279,8 +282,7 @@ def test_fig3c_uav_speed(tmp_path, cache):
 
 @pytest.mark.slow  # 27 s: a figure recipe subprocess (make test-slow)
 def test_ablation_losses(tmp_path, cache):
-    r = run_recipe("ablation_losses", tmp_path, cache)
-    cfg, rows = r["config"], r["rows"]
+    r, cfg, rows = recipe_table("ablation_losses", tmp_path, cache)
     final = [row for row in rows if row["series"] == "final"]
     assert {(row["loss"], row["observation"]) for row in final} == {
         (loss, obs) for loss in cfg["losses"] for obs in cfg["observations"]}

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import MALFORMED_PLANS
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -81,18 +82,7 @@ def test_every_zone_is_reachable_from_the_base_station_corners(name):
 
 
 def test_malformed_floorplan_files_raise_value_error_naming_the_field(write_floorplan):
-    cases = {
-        "not a mapping": ("- [0, 0, 1, 1]\n", "mapping"),
-        "missing walls": ({"area_m": 100}, "walls=None"),
-        "three numbers": ({"area_m": 100, "walls": [[10, 50, 90]]}, "walls[0]=[10, 50, 90]"),
-        "outside": ({"area_m": 100, "walls": [[50, 20, 50, 120]]}, "walls[0]=[50, 20, 50, 120]"),
-        "zero length": ({"area_m": 100, "walls": [[30, 40, 30, 40]]}, "walls[0]=[30, 40, 30, 40]"),
-        "invalid yaml": ("area_m: 100\nwalls: [[1, 2\n", "YAML"),
-        "bad area": ({"area_m": -5, "walls": []}, "area_m=-5"),
-        "near a corner": ({"area_m": 100, "walls": [[3, 3, 3, 40]]}, "corner"),
-        "not numbers": ({"area_m": 100, "walls": [["a", 1, 2, 3]]}, "walls[0]"),
-    }
-    for what, (content, needle) in cases.items():
+    for what, (content, needle) in MALFORMED_PLANS.items():
         path = write_floorplan(content)
         with pytest.raises(ValueError) as info:
             load_floorplan(path, 100.0)

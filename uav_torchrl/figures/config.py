@@ -5,14 +5,14 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from uav_torchrl.cli import checked_env_config, fail, integer
+from uav_torchrl.cli import checked_env_config, fail, integer, run_or_exit
 from uav_torchrl.envs import UAVEnvConfig
 from uav_torchrl.training.hydra_configs import register_configs
 
@@ -154,6 +154,18 @@ def run_dir_of_hydra() -> str:
     from hydra.core.hydra_config import HydraConfig
 
     return HydraConfig.get().runtime.output_dir
+
+
+def figure_main(name: str, figure: Callable[[DictConfig], Any]) -> Callable[[], Any]:
+    """A figure recipe's entry point: ``@hydra.main`` over configs/recipe/<name>.yaml running
+    ``figure(cfg)`` under run_or_exit (a bad input: one line, exit code 2)."""
+    import hydra
+
+    @hydra.main(config_path=os.path.join(CONFIGS, "recipe"), config_name=name, version_base="1.3")
+    def main(cfg: DictConfig) -> None:
+        run_or_exit(figure, cfg)
+
+    return main
 
 
 def setup(cfg: DictConfig) -> tuple[float, str, DictConfig, list[dict], dict[str, Any]]:

@@ -164,6 +164,14 @@ def write_outputs(run_dir: str | Path, name: str, fig, rows: Sequence[Mapping[st
     return {"png": str(png), "csv": str(csv_path), "json": str(js)}
 
 
+def finish(run_dir: str | Path, name: str, fig, rows: Sequence[Mapping[str, Any]], cfg: DictConfig, reps: list[dict],
+           start_time: float, columns: Sequence[str] | None = None, **extra: Any) -> dict[str, str]:
+    """``write_outputs`` and the line that says what was written and how long the figure took."""
+    paths = write_outputs(run_dir, name, fig, rows, cfg, reps, start_time, columns, **extra)
+    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start_time:.0f} s")
+    return paths
+
+
 def _plain(obj: Any) -> Any:
     """``obj`` with tensors, configs and paths turned into JSON values (``_json_default``), so that
     ``relative_paths`` sees every string."""
