@@ -11,6 +11,7 @@ The UAVs are drawn above the base-station markers (they take off there), as whit
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import hydra
 import matplotlib
@@ -21,7 +22,7 @@ import torch  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
-from uav_torchrl.cli import run_or_exit  # noqa: E402
+from uav_torchrl.cli import fail, integer, run_or_exit  # noqa: E402
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv  # noqa: E402
 from uav_torchrl.evaluation import seeded_episode  # noqa: E402
 from uav_torchrl.training import load_checkpoint, load_policy, register_configs  # noqa: E402
@@ -30,9 +31,29 @@ logging.getLogger("matplotlib.animation").setLevel(logging.WARNING)  # no INFO l
 register_configs()  # the _env_fields_unset config: env.<field>=... without +
 
 
+def check_inputs(cfg: DictConfig) -> None:
+    """A one-line ValueError naming the key and the value for a bad option, before the episode."""
+    if cfg.get("checkpoints") is not None:  # evaluate.py's key
+        fail("checkpoints", cfg.checkpoints, "render_episode takes one checkpoint: write checkpoint=PATH")
+    integer("seed", cfg.seed, 0)
+    for key in ("every", "fps", "dpi"):
+        integer(key, cfg[key], 1)
+    integer("trail", cfg.trail, 0)
+    for key, suffix in (("out", ".gif"), ("still", ".png")):
+        value = cfg.get(key)
+        if value is None:
+            continue
+        if not str(value).lower().endswith(suffix):
+            fail(key, value, f"must be a {suffix} file")
+        folder = Path(str(value)).parent
+        if not folder.is_dir():
+            fail(key, value, f"its folder {folder} does not exist")
+
+
 def render(cfg: DictConfig) -> str:
     """Draw the episode; the line to print (its coverage score and the files written)."""
     torch.set_num_threads(1)
+    check_inputs(cfg)
     ckpt = load_checkpoint(cfg.checkpoint)
     overrides = {k: v for k, v in OmegaConf.to_container(cfg.env or {}, resolve=True).items() if v is not None}
     config = UAVEnvConfig(**ckpt["env_config"]).replace(**overrides)

@@ -90,6 +90,16 @@ def _cases():
     cases.append(("render_episode", ["checkpoint={NOWHERE}"], ["{NOWHERE}", "does not exist"],
                   "missing_checkpoint"))
     cases.append(("render_episode", render + ["env.observation=rss"], ["observation", "'local'", "'rss'"], "navigator_rss"))
+    render_inputs = {  # before the episode (issue 32)
+        "checkpoints_key": ([f"checkpoints={TEAM}"], ["checkpoints=", "checkpoint=PATH"]),
+        "seed_text": (["seed=abc"], ["seed='abc'", "integer"]),
+        "every_zero": (["every=0"], ["every=0", ">= 1"]),
+        "out_not_gif": (["out={tmp}/x.png"], ["out=", "x.png", ".gif"]),
+        "out_folder_missing": (["out={NOWHERE}.gif"], ["out=", "/nonexistent", "does not exist"]),
+        "still_folder_missing": (["still=/nonexistent/x.png"], ["still=", "/nonexistent", "does not exist"]),
+    }
+    for name, (args, words) in render_inputs.items():
+        cases.append(("render_episode", render + args, words, name))
     for fig in FIGURES:  # the whole path of each figure recipe; every input: test_figure_inputs_are_checked_first
         override, key = MISSING_CKPT[fig]
         cases.append((fig, [override], [key, NOWHERE], "missing_checkpoint"))
