@@ -115,6 +115,26 @@ def checkpoint_paths(value, policies: Sequence[str]) -> dict[str, str]:
     return paths
 
 
+def check_run_options(cfg: DictConfig) -> None:
+    """num_threads, level, device and the two bound switches, or a one-line ValueError naming the key."""
+    integer("num_threads", cfg.num_threads, 1)
+    try:
+        level = float(cfg.level)
+    except (TypeError, ValueError):
+        fail("level", cfg.level, "must be a number in (0, 1)")
+    if not 0 < level < 1:
+        fail("level", cfg.level, "must lie in (0, 1)")
+    try:
+        device = torch.device(str(cfg.device))
+    except RuntimeError:
+        fail("device", cfg.device, "not a torch device (cpu, cuda, cuda:0, ...)")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        fail("device", cfg.device, "CUDA is not available on this machine")
+    for key in ("upper_bound", "flight_bound"):
+        if not isinstance(cfg[key], bool):
+            fail(key, cfg[key], "must be true or false")
+
+
 def checked_inputs(cfg: DictConfig, overrides: Sequence[str] = ()
                    ) -> tuple[UAVEnvConfig, list[int], dict[str, UAVEnvConfig], dict[str, str]]:
     """(the env config, the seeds, {policy: the env config it is evaluated in}, {learned policy:
@@ -125,10 +145,9 @@ def checked_inputs(cfg: DictConfig, overrides: Sequence[str] = ()
         name = kind_of(str(cfg.checkpoint)) or "team"
         fail("checkpoint", cfg.checkpoint, f"evaluate takes one checkpoint per policy: write policies=[{name}] "
              f"'checkpoints={{{name}: {cfg.checkpoint}}}'")
+    check_run_options(cfg)
     config = checked_env_config(OmegaConf.to_container(cfg.env, resolve=True))
     seeds = integer("seeds", cfg.seeds, 1)
-    if not 0 < float(cfg.level) < 1:
-        fail("level", cfg.level, "must lie in (0, 1)")
     policies = policy_names(cfg.policies)
     allowed = sorted(set(BASELINES) | set(LEARNED))
     if not policies:
@@ -306,8 +325,8 @@ def main(cfg: DictConfig) -> None:
 
 
 def evaluate(cfg: DictConfig, overrides: Sequence[str], out_dir: Path) -> None:
-    torch.set_num_threads(int(cfg.num_threads))
     config, seeds, configs, paths = checked_inputs(cfg, overrides)
+    torch.set_num_threads(int(cfg.num_threads))
     log = out_dir / "solver.log"  # HiGHS's log (the MILP planner, the flight-aware bound's LP)
     reward_key = f"episode_reward_{config.reward}"  # which reward episode_reward sums, in every output
     policies = list(configs)

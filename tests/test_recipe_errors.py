@@ -78,6 +78,10 @@ def _cases():
         "team_without_checkpoint": (["policies=[team]"], ["checkpoints.team=None", "model=team"]),
         "one_unknown_name": (["policies=lloid"], ["policies=['lloid']", "unknown policy 'lloid'"]),
         "policy_twice": (["policies=[lloyd,lloyd]"], ["policies=", "twice"]),
+        "level_text": (["level=abc"], ["level='abc'", "number"]),
+        "threads_zero": (["num_threads=0"], ["num_threads=0", ">= 1"]),
+        "device_unknown": (["device=gpu"], ["device='gpu'", "torch device"]),
+        "bound_not_bool": (["upper_bound=maybe"], ["upper_bound='maybe'", "true or false"]),
     }
     for name, (args, words) in names.items():
         cases.append(("evaluate", ["seeds=1", "upper_bound=false", "flight_bound=false", *args], words, name))
