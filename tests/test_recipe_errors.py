@@ -244,6 +244,21 @@ def test_figure_inputs_are_checked_first(figure, args, words, plans):
         assert word in line, (word, line)
 
 
+@pytest.mark.parametrize("figure", sorted(WITH_POLICIES))
+def test_figure_reads_one_policy_name_as_one_policy(figure):
+    """policies=lloyd is the method lloyd (not l, l, o, y, d); policies=lloid is refused naming it."""
+    from omegaconf import OmegaConf
+
+    from uav_torchrl import figures as F
+
+    cfg = F.resolve(OmegaConf.merge(_figure_config(figure), OmegaConf.from_dotlist(["policies=lloyd"])),
+                    overrides=["policies=lloyd"], log=lambda *_: None)
+    assert list(cfg.policies) == ["lloyd"]
+    with pytest.raises(ValueError, match="unknown policy 'lloid'"):
+        F.resolve(OmegaConf.merge(_figure_config(figure), OmegaConf.from_dotlist(["policies=lloid"])),
+                  overrides=["policies=lloid"], log=lambda *_: None)
+
+
 @pytest.mark.parametrize("figure", FIGURES)
 def test_figure_defaults_pass_the_checks(figure):
     """The checks refuse only bad input: each figure recipe's own config (and its quick profile) passes."""

@@ -35,12 +35,16 @@ def resolve(cfg: DictConfig, overrides: Sequence[str] | None = None, log=print) 
     ``overrides``: the command line's Hydra overrides (default: this Hydra run's). A value given
     there wins over the quick profile; a profile list named ``overrides`` (training overrides)
     goes before the command line's list. What quick=true changed is printed in one line.
-    Also sets ``torch.set_num_threads(num_threads)`` and drops the unset (null) env fields.
+    Also sets ``torch.set_num_threads(num_threads)``, drops the unset (null) env fields and reads one
+    name given for a list (``policies=lloyd``) as a list of one.
     """
     overrides = command_line_overrides() if overrides is None else list(overrides)
     given = {o.lstrip("~+").split("=", 1)[0] for o in overrides}
     cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     cfg.env = {k: v for k, v in (cfg.get("env") or {}).items() if v is not None}
+    for key in ("policies", "compare", "learned"):  # policies=lloyd is the one method lloyd, not its letters
+        if isinstance(cfg.get(key), str):
+            cfg[key] = [cfg[key]]
     if cfg.get("quick"):
         changed, kept = [], []
         for key, value in _leaves(OmegaConf.to_container(cfg.get("quick_profile") or {})).items():
@@ -56,6 +60,7 @@ def resolve(cfg: DictConfig, overrides: Sequence[str] | None = None, log=print) 
                 changed.append(f"{key}={value}")
         log(f"quick=true set {', '.join(changed) or 'nothing'}"
             + (f"; kept from the command line: {', '.join(kept)}" if kept else ""))
+    integer("num_threads", cfg.get("num_threads", 1), 1)
     torch.set_num_threads(int(cfg.get("num_threads", 1)))
     check_inputs(cfg)
     return cfg
