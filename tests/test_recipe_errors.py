@@ -207,6 +207,7 @@ def _figure_cases():
             cases.append(pytest.param(fig, args, words, id=f"{fig}-{name}"))
         override, key = MISSING_CKPT[fig]
         cases.append(pytest.param(fig, [override], [key, NOWHERE], id=f"{fig}-missing_checkpoint"))
+        cases.append(pytest.param(fig, [f"checkpoints={NAVIGATOR}"], ["checkpoints=", "mapping"], id=f"{fig}-checkpoints_string"))
     for fig in FIGURES[:4]:  # a checkpoint of another kind than its key names (issue 32)
         cases.append(pytest.param(fig, [f"checkpoints.dqn={TEAM}"], ["checkpoints.dqn=", "team navigator", "checkpoints.team"],
                                   id=f"{fig}-team_as_dqn"))

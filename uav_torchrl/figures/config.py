@@ -85,6 +85,8 @@ def check_inputs(cfg: DictConfig) -> None:
     if set(cfg.get("learned") or []) - {"dqn", "navigator", "team"}:
         fail("learned", list(cfg.learned), "must name some of dqn, navigator and team")
     given = cfg.get("checkpoints")
+    if given is not None and not isinstance(given, DictConfig):
+        fail("checkpoints", given, "must be a mapping {method: PATH or [PATH, ...]}, e.g. 'checkpoints={team: PATH}'")
     for key, paths in _leaves(OmegaConf.to_container(given) if isinstance(given, DictConfig) else {}).items():
         for path in [paths] if isinstance(paths, str) else paths or []:
             if not os.path.exists(path):
