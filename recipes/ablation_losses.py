@@ -50,7 +50,7 @@ def figure(cfg: DictConfig) -> None:
             # (a) learning curve: coverage score of the training episodes, on the frames all seeds share
             curves = [train_curve(p) for p in ckpts[key]]
             frames = sorted(set.intersection(*(set(c) for c in curves)))
-            stats = [F.band(c[f] for c in curves) for f in frames]
+            stats = [F.band((c[f] for c in curves), floor=0.0) for f in frames]
             style = F.series_style(loss, index=li)
             style.update(color=F.PALETTE[li % len(F.PALETTE)], marker=None,
                          linestyle="-" if oi == 0 else "--", label=f"{LOSS_LABELS.get(loss, loss)}, {obs}")
@@ -59,7 +59,7 @@ def figure(cfg: DictConfig) -> None:
                       "epoch": f / config.episode_steps, **s} for f, s in zip(frames, stats)]
             # (b) final greedy coverage on each replicate's held-out episodes
             finals = [F.evaluate(F.load_dqn(ckpts[key][rep["index"]], config), config, rep["eval_seeds"]) for rep in reps]
-            cov, fair = F.band(v["coverage_score"] for v in finals), F.band(v["fairness"] for v in finals)
+            cov, fair = (F.band((v[k] for v in finals), floor=0.0) for k in ("coverage_score", "fairness"))
             bars.append((key, cov, style))
             rows.append({"series": "final", "loss": loss, "observation": obs, "n": cov["n"],
                          "coverage_mean": cov["mean"], "coverage_ci_low": cov["ci_low"], "coverage_ci_high": cov["ci_high"],

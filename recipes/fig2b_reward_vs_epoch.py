@@ -66,7 +66,8 @@ def figure(cfg: DictConfig) -> None:
         curves, meta[method] = curves_of(paths)
         for name, per_seed in curves.items():
             epochs = sorted(set.intersection(*(set(c) for c in per_seed))) if per_seed and all(per_seed) else []
-            stats[method, name] = (epochs, [F.band(c[e] for c in per_seed) for e in epochs])
+            floor = 0.0 if "coverage" in name else None  # a reward may be negative, a coverage score not
+            stats[method, name] = (epochs, [F.band((c[e] for c in per_seed), floor) for e in epochs])
             for e, s in zip(*stats[method, name]):
                 rows.append({"method": method, "series": name, "epoch": e,
                              "frames": e * meta[method][0]["episode_steps"], **s})

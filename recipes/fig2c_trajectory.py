@@ -109,7 +109,7 @@ def figure(cfg: DictConfig) -> None:
     for m in methods:
         for panel, key in (("distance", "from_start_m"), ("coverage", "coverage")):
             per_rep = [r[key].mean(-1) if key == "from_start_m" else r[key] for r in runs[m]]  # [T + 1] each
-            stats = [F.band(float(c[i]) for c in per_rep) for i in range(steps + 1)]
+            stats = [F.band((float(c[i]) for c in per_rep), floor=0.0) for i in range(steps + 1)]  # metres, fractions
             curves[(m, panel)] = stats
             rows += [{"panel": panel, "method": m, "time_s": t[i], **s} for i, s in enumerate(stats)]
 

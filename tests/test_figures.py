@@ -307,6 +307,10 @@ def test_band_is_the_t_interval():
     assert b["ci_high"] - 2.0 == pytest.approx(4.302653 / math.sqrt(3), rel=1e-5)
     one = F.band([0.5])
     assert one["ci_low"] == one["ci_high"] == one["mean"] == 0.5 and one["n"] == 1
+    # 1, 2, 3: 2 - 2.484 < 0; with floor 0 (a coverage score, a time) the band stops at 0, its top stays
+    floored = F.band([1.0, 2.0, 3.0], floor=0.0)
+    assert b["ci_low"] < 0.0 and floored["ci_low"] == 0.0 and floored["ci_high"] == b["ci_high"]
+    assert F.band([10.0, 11.0, 12.0], floor=0.0)["ci_low"] == pytest.approx(11.0 - 4.302653 / math.sqrt(3), rel=1e-5)
 
 
 def test_roughness_and_monotonicity():

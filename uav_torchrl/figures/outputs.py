@@ -30,13 +30,17 @@ def evaluate(policy, config: UAVEnvConfig, seeds: Sequence[int]) -> dict[str, fl
     return dict(result["mean"])
 
 
-def band(values: Iterable[float]) -> dict[str, float]:
-    """Mean and 95 % t interval over replicates; with one replicate the band collapses to the mean."""
+def band(values: Iterable[float], floor: float | None = None) -> dict[str, float]:
+    """Mean and 95 % t interval over replicates; with one replicate the band collapses to the mean.
+    ``floor``: the least value the quantity can take (0 for a coverage score, a distance, a
+    convergence time): ci_low is raised to it when the t interval reaches below."""
     v = [float(x) for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))]
     if not v:
         return {"mean": float("nan"), "ci_low": float("nan"), "ci_high": float("nan"), "n": 0}
     s = mean_ci(v)
     low, high = (s["mean"], s["mean"]) if s["n"] < 2 else (s["ci_low"], s["ci_high"])
+    if floor is not None:
+        low = max(low, floor)
     return {"mean": s["mean"], "ci_low": low, "ci_high": high, "n": s["n"]}
 
 

@@ -56,4 +56,4 @@ def plot_band(ax, x: Sequence[float], stats: Sequence[Mapping[str, float]], styl
 
 
 def band_note(n: int) -> str:
-    return f"mean over {n} seeds, shaded: 95 % t interval" if n > 1 else "1 seed (no interval)"
+    return f"mean over {n} seeds, shaded: 95 % t interval (clipped at 0 where negative is impossible)" if n > 1 else "1 seed (no interval)"

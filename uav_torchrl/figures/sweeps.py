@@ -32,7 +32,7 @@ def sampling_sweep(make_policy, base: UAVEnvConfig, dts: Sequence[float], horizo
             policy, econf = make_policy(config, rep)
             per_rep.append(evaluate(policy, econf, rep["eval_seeds"]))
         out.append(per_rep)
-        b = band(v["convergence_time_s"] for v in per_rep)
+        b = band((v["convergence_time_s"] for v in per_rep), floor=0.0)
         log(f"{label} dt={dt:.2f} s ({config.episode_steps} steps): convergence {b['mean']:.1f} s, "
             f"coverage {band(v['coverage_score'] for v in per_rep)['mean']:.3f}")
     return out
@@ -44,7 +44,7 @@ def sweep_rows(name: str, dts: Sequence[float], results: list[list[dict]], **ext
     for dt, per_rep in zip(dts, results):
         row = {"method": name, **extra, "dt_s": float(dt)}
         for metric in stats:
-            s = band(v[metric] for v in per_rep)
+            s = band((v[metric] for v in per_rep), floor=0.0)  # times, steps, scores: never negative
             stats[metric].append(s)
             prefix = {"convergence_time_s": "convergence", "coverage_score": "coverage",
                       "convergence_steps": "convergence_steps"}[metric]
