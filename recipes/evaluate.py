@@ -56,6 +56,7 @@ from uav_torchrl.evaluation import (  # noqa: E402
     solver_log,
     summarize,
 )
+from uav_torchrl.figures.outputs import sha256_of  # noqa: E402
 from uav_torchrl.jsonio import dump_json  # noqa: E402
 from uav_torchrl.training.hydra_configs import register_configs  # noqa: E402
 
@@ -209,10 +210,10 @@ def baseline_options(cfg: DictConfig):
 
 
 def training_record(path: str) -> dict:
-    """The checkpoint's training reward: its env.reward and the final episode_reward of its metrics.json."""
+    """The checkpoint's sha256 and training reward: its env.reward and the final episode_reward of its metrics.json."""
     from uav_torchrl.training import load_checkpoint
 
-    record = {"path": path, "training_reward": load_checkpoint(path)["env_config"]["reward"]}
+    record = {"path": path, "sha256": sha256_of(path), "training_reward": load_checkpoint(path)["env_config"]["reward"]}
     metrics = Path(path).parent / "metrics.json"
     if metrics.is_file():
         m = json.loads(metrics.read_text())
