@@ -143,3 +143,35 @@ def test_summarize_runs_names_each_runs_policy(tmp_path):
     assert table[0].startswith("| policy | loss | observation |")
     assert [row.split(" | ")[0] for row in table[2:]] == ["| dqn", "| navigator", "| team"]
     assert table[4].startswith("| team | mappo | rss | 0,1 | 0.350 ± 0.071 |")
+
+
+def test_evaluate_names_the_team_and_keeps_the_solver_log_off_the_screen(tmp_path, monkeypatch, capfd):
+    """evaluate.py policies=[team,lloyd] 'checkpoints={team: PATH}' on a tiny hall whose flight-aware
+    bound is solved (not shipped): the rows are named team, HiGHS's log lands in the run folder's
+    solver.log and not on the screen, and one seed says it has no interval."""
+    import csv
+
+    from hydra.core.global_hydra import GlobalHydra
+
+    from uav_torchrl.cli import run_or_exit
+
+    module = _evaluate_recipe()
+    module.main.__wrapped__.__module__ = "__main__"  # find configs/ from the file, as when run as a script
+    run = tmp_path / "run"
+    argv = ["evaluate.py", "policies=[team,lloyd]", f"checkpoints={{team: {TEAM}}}", "seeds=1", "env=small",
+            "env.grid_size=8", "env.episode_steps=20", "env.num_uavs=3", "upper_bound=false",
+            f"+flight_bound_options.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={run}"]
+    monkeypatch.setattr(sys, "argv", argv)
+    monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
+    GlobalHydra.instance().clear()
+    try:
+        run_or_exit(module.main)
+    finally:
+        GlobalHydra.instance().clear()
+    screen = capfd.readouterr()
+    assert "Running HiGHS" not in screen.out + screen.err  # the solver's banner, first of its ~20 lines
+    assert "Running HiGHS" in (run / "solver.log").read_text()
+    assert f"solver log (HiGHS): {run / 'solver.log'}" in screen.out
+    with open(run / "evaluation.csv") as fh:
+        assert [row["policy"] for row in csv.DictReader(fh)] == ["team", "lloyd"]
+    assert "1 seed: no confidence interval" in (run / "evaluation.md").read_text()
