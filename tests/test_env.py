@@ -11,7 +11,6 @@ import math
 import numpy as np
 import pytest
 import torch
-from tensordict import TensorDict
 from conftest import MALFORMED_PLANS
 from torchrl.envs.utils import check_env_specs
 

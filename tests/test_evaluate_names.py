@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
 from uav_torchrl.evaluation import (
