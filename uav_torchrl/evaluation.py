@@ -204,8 +204,9 @@ def evaluate_policy(
     """Run one full greedy episode per seed and report the metrics of docs/design.md.
 
     policy: any TensorDictModuleBase that reads the env's TensorDict and writes
-    ``("agents", "action")`` (a baseline from ``uav_torchrl.baselines.make_baseline`` or the
-    trained DQN); it must accept a batch of one scenario. It runs under
+    ``("agents", "action")`` (a baseline from ``uav_torchrl.baselines.make_baseline`` or a trained
+    policy from ``load_policy``: a DQN, the navigator, the team navigator); it must accept a batch
+    of one scenario. It runs under
     ``ExplorationType.DETERMINISTIC`` and ``torch.no_grad``; if it has ``set_seed(seed)`` that
     is called before each episode. Each seed gets its own environment ``UAVNavigationEnv(config,
     num_envs=1, seed=seed)``, so a seed's scenario is the same however many seeds are evaluated.
