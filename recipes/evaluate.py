@@ -213,8 +213,9 @@ def training_record(path: str) -> dict:
     """The checkpoint's sha256 and training reward: its env.reward and the final episode_reward of its metrics.json."""
     from uav_torchrl.training import load_checkpoint
 
-    record = {"path": path, "sha256": sha256_of(path), "training_reward": load_checkpoint(path)["env_config"]["reward"]}
-    metrics = Path(path).parent / "metrics.json"
+    file = Path(path) / "checkpoint.pt" if Path(path).is_dir() else Path(path)  # a run folder: its checkpoint.pt
+    record = {"path": path, "sha256": sha256_of(file), "training_reward": load_checkpoint(path)["env_config"]["reward"]}
+    metrics = file.parent / "metrics.json"
     if metrics.is_file():
         m = json.loads(metrics.read_text())
         record["training_metrics"] = str(metrics)

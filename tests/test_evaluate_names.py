@@ -174,3 +174,18 @@ def test_evaluate_names_the_team_and_keeps_the_solver_log_off_the_screen(tmp_pat
     with open(run / "evaluation.csv") as fh:
         assert [row["policy"] for row in csv.DictReader(fh)] == ["team", "lloyd"]
     assert "1 seed: no confidence interval" in (run / "evaluation.md").read_text()
+
+
+def test_training_record_of_a_run_folder_reads_its_checkpoint_and_metrics(tmp_path):
+    """checkpoints={team: RUN} (a run folder): the record hashes RUN/checkpoint.pt and reads RUN/metrics.json."""
+    import hashlib
+    import json
+    import shutil
+
+    shutil.copy(TEAM, tmp_path / "checkpoint.pt")
+    (tmp_path / "metrics.json").write_text(json.dumps({"episode_reward": 12.5, "coverage_score": 0.25}))
+    for given in (str(tmp_path), str(tmp_path / "checkpoint.pt")):
+        record = _evaluate_recipe().training_record(given)
+        assert record["sha256"] == hashlib.sha256(Path(TEAM).read_bytes()).hexdigest()
+        assert record["training_episode_reward"] == 12.5 and record["training_coverage_score"] == 0.25
+        assert record["training_reward"] == "coverage"  # the shipped team navigator trained on env.reward=coverage
