@@ -14,6 +14,7 @@ seed_offset: 100000   # ... seed_offset, seed_offset + 1, ...: held out from tra
 checkpoints: {team: null, dqn: null, drl_ec3: null}  # trained policies, one path each: {team: PATH, dqn: PATH, drl_ec3: PATH} (team: recipes/dqn_train.py
                       # model=team; dqn: recipes/dqn_train.py, the paper DQN or model=navigator; drl_ec3: recipes/ddpg_ec3_train.py)
 checkpoint: null      # not a key of evaluate (render_episode.py's): refused with the checkpoints= line to write
+seed: null            # not a key of evaluate (seeds= counts the episodes, seed_offset= is the first seed): refused
 device: cpu
 num_threads: 1        # torch.set_num_threads (as in every recipe)
 level: 0.95           # confidence level of the t intervals

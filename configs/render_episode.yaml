@@ -6,6 +6,7 @@ defaults:
 
 checkpoint: ???       # a checkpoint.pt written by recipes/dqn_train.py (or its run folder)
 checkpoints: null     # not a key of render_episode (evaluate.py's): refused with the line to write
+seeds: null           # not a key of render_episode (it draws one episode: seed=S): refused
 out: episode.gif
 still: null           # a PNG path: also the last slot with every UAV's whole trajectory
 seed: 100000          # the scenario's seed (100000.. are the held-out evaluation seeds)

@@ -147,6 +147,9 @@ def checked_inputs(cfg: DictConfig, overrides: Sequence[str] = ()
         fail("checkpoint", cfg.checkpoint, f"evaluate takes one checkpoint per policy: write policies=[{name}] "
              f"'checkpoints={{{name}: {cfg.checkpoint}}}'")
     check_run_options(cfg)
+    if cfg.get("seed") is not None:
+        fail("seed", cfg.seed, f"evaluate runs seeds={cfg.seeds} episodes from seed_offset={cfg.seed_offset}: "
+             f"write seed_offset={cfg.seed} seeds=1 for that one seed")
     config = checked_env_config(OmegaConf.to_container(cfg.env, resolve=True))
     seeds = integer("seeds", cfg.seeds, 1)
     policies = policy_names(cfg.policies)

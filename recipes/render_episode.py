@@ -35,6 +35,8 @@ def check_inputs(cfg: DictConfig) -> None:
     """A one-line ValueError naming the key and the value for a bad option, before the episode."""
     if cfg.get("checkpoints") is not None:  # evaluate.py's key
         fail("checkpoints", cfg.checkpoints, "render_episode takes one checkpoint: write checkpoint=PATH")
+    if cfg.get("seeds") is not None:
+        fail("seeds", cfg.seeds, "render_episode draws one episode: write seed=S (100000.. are evaluate's seeds)")
     integer("seed", cfg.seed, 0)
     for key in ("every", "fps", "dpi"):
         integer(key, cfg[key], 1)

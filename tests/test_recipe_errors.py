@@ -78,6 +78,7 @@ def _cases():
         "team_without_checkpoint": (["policies=[team]"], ["checkpoints.team=None", "model=team"]),
         "one_unknown_name": (["policies=lloid"], ["policies=['lloid']", "unknown policy 'lloid'"]),
         "policy_twice": (["policies=[lloyd,lloyd]"], ["policies=", "twice"]),
+        "seed_key": (["seed=7"], ["seed=7", "seed_offset=7 seeds=1"]),
         "level_text": (["level=abc"], ["level='abc'", "number"]),
         "threads_zero": (["num_threads=0"], ["num_threads=0", ">= 1"]),
         "device_unknown": (["device=gpu"], ["device='gpu'", "torch device"]),
@@ -97,6 +98,7 @@ def _cases():
     render_inputs = {  # before the episode (issue 32)
         "checkpoints_key": ([f"checkpoints={TEAM}"], ["checkpoints=", "checkpoint=PATH"]),
         "seed_text": (["seed=abc"], ["seed='abc'", "integer"]),
+        "seeds_key": (["seeds=3"], ["seeds=3", "one episode", "seed=S"]),
         "every_zero": (["every=0"], ["every=0", ">= 1"]),
         "out_not_gif": (["out={tmp}/x.png"], ["out=", "x.png", ".gif"]),
         "out_folder_missing": (["out={NOWHERE}.gif"], ["out=", "/nonexistent", "does not exist"]),
