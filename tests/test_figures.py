@@ -12,6 +12,7 @@ their means, coverage scores lie in [0, 1].
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
@@ -50,6 +51,12 @@ def run_recipe(name: str, out: Path, cache: Path, *extra: str) -> dict:
     with open(out / f"{name}.csv") as fh:
         report["rows"] = list(csv.DictReader(fh))
     return report
+
+
+def recipe_table(name: str, out: Path, cache: Path, *extra: str) -> tuple[dict, dict, list[dict]]:
+    """run_recipe's report, its resolved config and its CSV rows."""
+    r = run_recipe(name, out, cache, *extra)
+    return r, r["config"], r["rows"]
 
 
 def num(row: dict, key: str) -> float:
@@ -112,7 +119,8 @@ def test_fig2a_reuses_given_checkpoints(tmp_path, cache):
     empty = tmp_path / "empty_cache"
     r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", empty, f"checkpoints={{dqn: {given[0]}}}",
                    "policies=[dqn,random]", "ranges_zones=[2.0]", "upper_bound=false", "flight_bound=false")
-    assert r["dqn_checkpoints"] == [str(given[0])]
+    assert r["dqn_checkpoints"] == [F.repo_relative(given[0])]  # relative to the repository, with its hash
+    assert r["checkpoint_sha256"][F.repo_relative(given[0])] == hashlib.sha256(given[0].read_bytes()).hexdigest()
     assert not empty.exists() or not any(empty.iterdir())
     assert {row["method"] for row in r["rows"]} == {"dqn", "random"}
 
@@ -129,7 +137,7 @@ def test_fig2a_draws_the_given_navigator_in_its_own_observation(tmp_path):
     empty = tmp_path / "empty_cache"
     r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", empty, f"checkpoints={{navigator: {shipped}}}",
                    "policies=[navigator]", "ranges_zones=[3.0]", "upper_bound=false", "flight_bound=false")
-    assert r["navigator_checkpoints"] == [str(shipped)] and not empty.exists()
+    assert r["navigator_checkpoints"] == ["checkpoints/navigator_paper_hall.pt"] and not empty.exists()
     (row,) = r["rows"]
     config = UAVEnvConfig.paper(episode_steps=30, observation="local", coverage_range_m=3.0 * ZONE_M)
     policy = load_policy(str(shipped), UAVNavigationEnv(config, num_envs=1, seed=0))
@@ -155,7 +163,7 @@ def test_fig2a_draws_the_given_team_navigator_on_the_plain_env(tmp_path):
     empty = tmp_path / "empty_cache"
     r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", empty, f"checkpoints={{team: {run / 'checkpoint.pt'}}}",
                    "policies=[team]", "ranges_zones=[2.0]", "upper_bound=false", "flight_bound=false")
-    assert r["team_checkpoints"] == [str(run / "best_policy.pt")] and not empty.exists()
+    assert r["team_checkpoints"] == [F.repo_relative(run / "best_policy.pt")] and not empty.exists()
     (row,) = r["rows"]
     config = UAVEnvConfig.paper(episode_steps=30, coverage_range_m=2.0 * ZONE_M)
     policy = load_policy(str(run / "best_policy.pt"), UAVNavigationEnv(config, num_envs=1, seed=0))
@@ -242,8 +250,7 @@ def check_sweep(rows: list[dict], horizon_s: float) -> None:
 
 @pytest.mark.slow  # 12 s: a figure recipe subprocess (make test-slow)
 def test_fig3a_convergence_vs_sampling(tmp_path, cache):
-    r = run_recipe("fig3a_convergence_vs_sampling", tmp_path, cache)
-    cfg, rows = r["config"], r["rows"]
+    r, cfg, rows = recipe_table("fig3a_convergence_vs_sampling", tmp_path, cache)
     assert {row["method"] for row in rows} == set(cfg["policies"])
     assert len(rows) == len(cfg["policies"]) * len(cfg["dts_s"])
     check_sweep(rows, cfg["horizon_s"])
@@ -251,8 +258,7 @@ def test_fig3a_convergence_vs_sampling(tmp_path, cache):
 
 @pytest.mark.slow  # 10 s: a figure recipe subprocess (make test-slow)
 def test_fig3b_learning_rate(tmp_path, cache):
-    r = run_recipe("fig3b_learning_rate", tmp_path, cache)
-    cfg, rows = r["config"], r["rows"]
+    r, cfg, rows = recipe_table("fig3b_learning_rate", tmp_path, cache)
     conv = [row for row in rows if row["series"] == "convergence"]
     assert {num(row, "learning_rate") for row in conv} == set(cfg["learning_rates"])
     assert len(conv) == len(cfg["learning_rates"]) * len(cfg["dts_s"])
@@ -262,13 +268,12 @@ def test_fig3b_learning_rate(tmp_path, cache):
     from uav_torchrl.checkpoint import load_checkpoint
 
     for lr, paths in r["dqn_checkpoints"].items():
-        assert load_checkpoint(paths[0])["cfg"]["optim"]["lr"] == pytest.approx(float(lr))
+        assert load_checkpoint(str(ROOT / paths[0]))["cfg"]["optim"]["lr"] == pytest.approx(float(lr))
 
 
 @pytest.mark.slow  # 10 s: a figure recipe subprocess (make test-slow)
 def test_fig3c_uav_speed(tmp_path, cache):
-    r = run_recipe("fig3c_uav_speed", tmp_path, cache)
-    cfg, rows = r["config"], r["rows"]
+    r, cfg, rows = recipe_table("fig3c_uav_speed", tmp_path, cache)
     assert {num(row, "speed_kmh") for row in rows} == set(cfg["speeds_kmh"])
     for row in rows:
         assert num(row, "step_length_m_at_1s") == pytest.approx(num(row, "speed_kmh") / 3.6)
@@ -277,8 +282,7 @@ def test_fig3c_uav_speed(tmp_path, cache):
 
 @pytest.mark.slow  # 27 s: a figure recipe subprocess (make test-slow)
 def test_ablation_losses(tmp_path, cache):
-    r = run_recipe("ablation_losses", tmp_path, cache)
-    cfg, rows = r["config"], r["rows"]
+    r, cfg, rows = recipe_table("ablation_losses", tmp_path, cache)
     final = [row for row in rows if row["series"] == "final"]
     assert {(row["loss"], row["observation"]) for row in final} == {
         (loss, obs) for loss in cfg["losses"] for obs in cfg["observations"]}
@@ -290,7 +294,7 @@ def test_ablation_losses(tmp_path, cache):
     from uav_torchrl.checkpoint import load_checkpoint
 
     for key, paths in r["dqn_checkpoints"].items():
-        ck = load_checkpoint(paths[0])
+        ck = load_checkpoint(str(ROOT / paths[0]))
         assert f"{ck['cfg']['loss']['name']}/{ck['env_config']['observation']}" == key
 
 
@@ -303,6 +307,10 @@ def test_band_is_the_t_interval():
     assert b["ci_high"] - 2.0 == pytest.approx(4.302653 / math.sqrt(3), rel=1e-5)
     one = F.band([0.5])
     assert one["ci_low"] == one["ci_high"] == one["mean"] == 0.5 and one["n"] == 1
+    # 1, 2, 3: 2 - 2.484 < 0; with floor 0 (a coverage score, a time) the band stops at 0, its top stays
+    floored = F.band([1.0, 2.0, 3.0], floor=0.0)
+    assert b["ci_low"] < 0.0 and floored["ci_low"] == 0.0 and floored["ci_high"] == b["ci_high"]
+    assert F.band([10.0, 11.0, 12.0], floor=0.0)["ci_low"] == pytest.approx(11.0 - 4.302653 / math.sqrt(3), rel=1e-5)
 
 
 def test_roughness_and_monotonicity():
@@ -385,3 +393,24 @@ def test_quick_keeps_command_line_values_and_says_what_it_set():
     assert dict(out.env) == {"num_uavs": 12, "episode_steps": 30}  # the profile's field and the user's
     assert list(out.dqn.overrides)[-1] == "optim.lr=0.01" and len(out.dqn.overrides) > 1
     assert len(said) == 1 and "kept from the command line: seeds=2" in said[0] and "retrain=True" in said[0]
+
+
+def test_figure_json_paths_are_relative_to_the_repository(tmp_path):
+    """Absolute paths (whole strings, and inside the command line) become relative to the repository
+    root; other strings (a label with a slash, a URL) stay; each named checkpoint gets its sha256."""
+    root = tmp_path / "repo"
+    report = {"command": f"recipes/fig.py cache_dir={root}/cache 'checkpoints={{team: [{root}/a.pt,/elsewhere/b.pt]}}' url=https://x.org/y",
+              "team_checkpoints": [str(root / "a.pt")], "label": "mean F_m / T", "config": {"cache_dir": str(root / "c"),
+              "title": "area /m2 of the hall"}}
+    got = F.relative_paths(report, root)
+    assert got["command"] == ("recipes/fig.py cache_dir=cache 'checkpoints={team: [a.pt,"
+                              + os.path.relpath("/elsewhere/b.pt", root) + "]}' url=https://x.org/y")
+    assert got["team_checkpoints"] == ["a.pt"] and got["config"]["cache_dir"] == "c"
+    assert got["label"] == "mean F_m / T" and got["config"]["title"] == "area /m2 of the hall"  # not a whole path
+    ckpt = tmp_path / "x.pt"
+    ckpt.write_bytes(b"abc")
+    hashes = F.checkpoint_hashes({"dqn_checkpoints": {"0.001": [str(ckpt)]}, "team_runs": [str(tmp_path / "gone.pt")],
+                                  "summary": {"file": str(ckpt)}})
+    # sha256("abc"), the FIPS 180-2 test vector
+    assert hashes == {F.repo_relative(ckpt): "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad",
+                      F.repo_relative(tmp_path / "gone.pt"): None}

@@ -22,6 +22,7 @@ from uav_torchrl.cli import run_or_exit
 
 ROOT = Path(__file__).resolve().parents[1]
 NAVIGATOR = str(ROOT / "checkpoints" / "navigator_paper_hall.pt")
+TEAM = str(ROOT / "checkpoints" / "team_navigator_paper_hall.pt")
 SLOW_S = 60.0  # an error reported later than this came after long work (training: minutes)
 
 
@@ -66,6 +67,25 @@ def _cases():
         cases.append(("evaluate", evaluate + args, words, name))
     cases.append(("evaluate", ["policies=[dqn]", "checkpoints.dqn={NOWHERE}"],
                   ["checkpoints.dqn", "{NOWHERE}", "does not exist"], "missing_checkpoint"))
+    names = {  # issue 32: the team navigator is team, dqn a Q-network; checkpoints is a mapping of one path each
+        "team_as_dqn": (["policies=[dqn]", f"checkpoints.dqn={TEAM}"], ["checkpoints.dqn=", "team navigator", "name it team"]),
+        "dqn_as_team": (["policies=[team]", f"checkpoints.team={NAVIGATOR}"], ["checkpoints.team=", "DQN", "name it dqn"]),
+        "checkpoints_string": (["policies=[dqn]", f"checkpoints={TEAM}"],
+                               ["checkpoints=", "mapping", f"'checkpoints={{team: {TEAM}}}'"]),
+        "checkpoint_key": ([f"checkpoint={TEAM}"], ["checkpoint=", f"'checkpoints={{team: {TEAM}}}'", "policies=[team]"]),
+        "checkpoint_unused": (["policies=[lloyd]", f"checkpoints.team={TEAM}"], ["checkpoints.team=", "not in policies"]),
+        "checkpoints_list": (["policies=[team]", f"checkpoints={{team: [{TEAM},{TEAM}]}}"], ["checkpoints.team=", "one path"]),
+        "team_without_checkpoint": (["policies=[team]"], ["checkpoints.team=None", "model=team"]),
+        "one_unknown_name": (["policies=lloid"], ["policies=['lloid']", "unknown policy 'lloid'"]),
+        "policy_twice": (["policies=[lloyd,lloyd]"], ["policies=", "twice"]),
+        "seed_key": (["seed=7"], ["seed=7", "seed_offset=7 seeds=1"]),
+        "level_text": (["level=abc"], ["level='abc'", "number"]),
+        "threads_zero": (["num_threads=0"], ["num_threads=0", ">= 1"]),
+        "device_unknown": (["device=gpu"], ["device='gpu'", "torch device"]),
+        "bound_not_bool": (["upper_bound=maybe"], ["upper_bound='maybe'", "true or false"]),
+    }
+    for name, (args, words) in names.items():
+        cases.append(("evaluate", ["seeds=1", "upper_bound=false", "flight_bound=false", *args], words, name))
     cases.append(("evaluate", ["env=nosuch"], ["env/nosuch", "Available options"], "unknown_preset"))  # Hydra's own error
     cases.append(("evaluate", ["policies=[dqn]", f"checkpoints.dqn={NAVIGATOR}", "env.observation=rss"],
                   ["observation", "'local'", "'rss'"], "navigator_rss"))
@@ -75,6 +95,17 @@ def _cases():
     cases.append(("render_episode", ["checkpoint={NOWHERE}"], ["{NOWHERE}", "does not exist"],
                   "missing_checkpoint"))
     cases.append(("render_episode", render + ["env.observation=rss"], ["observation", "'local'", "'rss'"], "navigator_rss"))
+    render_inputs = {  # before the episode (issue 32)
+        "checkpoints_key": ([f"checkpoints={TEAM}"], ["checkpoints=", "checkpoint=PATH"]),
+        "seed_text": (["seed=abc"], ["seed='abc'", "integer"]),
+        "seeds_key": (["seeds=3"], ["seeds=3", "one episode", "seed=S"]),
+        "every_zero": (["every=0"], ["every=0", ">= 1"]),
+        "out_not_gif": (["out={tmp}/x.png"], ["out=", "x.png", ".gif"]),
+        "out_folder_missing": (["out={NOWHERE}.gif"], ["out=", "/nonexistent", "does not exist"]),
+        "still_folder_missing": (["still=/nonexistent/x.png"], ["still=", "/nonexistent", "does not exist"]),
+    }
+    for name, (args, words) in render_inputs.items():
+        cases.append(("render_episode", render + args, words, name))
     for fig in FIGURES:  # the whole path of each figure recipe; every input: test_figure_inputs_are_checked_first
         override, key = MISSING_CKPT[fig]
         cases.append((fig, [override], [key, NOWHERE], "missing_checkpoint"))
@@ -178,6 +209,12 @@ def _figure_cases():
             cases.append(pytest.param(fig, args, words, id=f"{fig}-{name}"))
         override, key = MISSING_CKPT[fig]
         cases.append(pytest.param(fig, [override], [key, NOWHERE], id=f"{fig}-missing_checkpoint"))
+        cases.append(pytest.param(fig, [f"checkpoints={NAVIGATOR}"], ["checkpoints=", "mapping"], id=f"{fig}-checkpoints_string"))
+    for fig in FIGURES[:4]:  # a checkpoint of another kind than its key names (issue 32)
+        cases.append(pytest.param(fig, [f"checkpoints.dqn={TEAM}"], ["checkpoints.dqn=", "team navigator", "checkpoints.team"],
+                                  id=f"{fig}-team_as_dqn"))
+        cases.append(pytest.param(fig, [f"checkpoints.team=[{NAVIGATOR}]"], ["checkpoints.team=", "DQN", "checkpoints.dqn"],
+                                  id=f"{fig}-dqn_as_team"))
     return cases
 
 
@@ -208,6 +245,21 @@ def test_figure_inputs_are_checked_first(figure, args, words, plans):
     assert "\n" not in line
     for word in words:
         assert word in line, (word, line)
+
+
+@pytest.mark.parametrize("figure", sorted(WITH_POLICIES))
+def test_figure_reads_one_policy_name_as_one_policy(figure):
+    """policies=lloyd is the method lloyd (not l, l, o, y, d); policies=lloid is refused naming it."""
+    from omegaconf import OmegaConf
+
+    from uav_torchrl import figures as F
+
+    cfg = F.resolve(OmegaConf.merge(_figure_config(figure), OmegaConf.from_dotlist(["policies=lloyd"])),
+                    overrides=["policies=lloyd"], log=lambda *_: None)
+    assert list(cfg.policies) == ["lloyd"]
+    with pytest.raises(ValueError, match="unknown policy 'lloid'"):
+        F.resolve(OmegaConf.merge(_figure_config(figure), OmegaConf.from_dotlist(["policies=lloid"])),
+                  overrides=["policies=lloid"], log=lambda *_: None)
 
 
 @pytest.mark.parametrize("figure", FIGURES)

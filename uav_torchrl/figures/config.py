@@ -5,14 +5,14 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from uav_torchrl.cli import checked_env_config, fail, integer
+from uav_torchrl.cli import checked_env_config, fail, integer, run_or_exit
 from uav_torchrl.envs import UAVEnvConfig
 from uav_torchrl.training.hydra_configs import register_configs
 
@@ -35,12 +35,16 @@ def resolve(cfg: DictConfig, overrides: Sequence[str] | None = None, log=print) 
     ``overrides``: the command line's Hydra overrides (default: this Hydra run's). A value given
     there wins over the quick profile; a profile list named ``overrides`` (training overrides)
     goes before the command line's list. What quick=true changed is printed in one line.
-    Also sets ``torch.set_num_threads(num_threads)`` and drops the unset (null) env fields.
+    Also sets ``torch.set_num_threads(num_threads)``, drops the unset (null) env fields and reads one
+    name given for a list (``policies=lloyd``) as a list of one.
     """
     overrides = command_line_overrides() if overrides is None else list(overrides)
     given = {o.lstrip("~+").split("=", 1)[0] for o in overrides}
     cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     cfg.env = {k: v for k, v in (cfg.get("env") or {}).items() if v is not None}
+    for key in ("policies", "compare", "learned"):  # policies=lloyd is the one method lloyd, not its letters
+        if isinstance(cfg.get(key), str):
+            cfg[key] = [cfg[key]]
     if cfg.get("quick"):
         changed, kept = [], []
         for key, value in _leaves(OmegaConf.to_container(cfg.get("quick_profile") or {})).items():
@@ -56,6 +60,7 @@ def resolve(cfg: DictConfig, overrides: Sequence[str] | None = None, log=print) 
                 changed.append(f"{key}={value}")
         log(f"quick=true set {', '.join(changed) or 'nothing'}"
             + (f"; kept from the command line: {', '.join(kept)}" if kept else ""))
+    integer("num_threads", cfg.get("num_threads", 1), 1)
     torch.set_num_threads(int(cfg.get("num_threads", 1)))
     check_inputs(cfg)
     return cfg
@@ -80,10 +85,36 @@ def check_inputs(cfg: DictConfig) -> None:
     if set(cfg.get("learned") or []) - {"dqn", "navigator", "team"}:
         fail("learned", list(cfg.learned), "must name some of dqn, navigator and team")
     given = cfg.get("checkpoints")
+    if given is not None and not isinstance(given, DictConfig):
+        fail("checkpoints", given, "must be a mapping {method: PATH or [PATH, ...]}, e.g. 'checkpoints={team: PATH}'")
     for key, paths in _leaves(OmegaConf.to_container(given) if isinstance(given, DictConfig) else {}).items():
         for path in [paths] if isinstance(paths, str) else paths or []:
             if not os.path.exists(path):
                 fail(f"checkpoints.{key}", path, "no such checkpoint")
+            check_kind(key, path)
+
+
+KIND_KEYS = {"team": "team", "drl_ec3": "drl_ec3"}
+"""The checkpoints.<key> that hold a team navigator or DRL-EC3; every other key (dqn, navigator, a
+learning rate, a loss/observation) holds a Q-network (evaluation.checkpoint_kind "dqn")."""
+
+
+def check_kind(key: str, path: str) -> None:
+    """A one-line ValueError when the checkpoint given as ``checkpoints.<key>`` (a run's checkpoint.pt
+    stands for the policy it selected) holds another kind of policy than the key names."""
+    from uav_torchrl.evaluation import checkpoint_kind
+    from uav_torchrl.figures.checkpoints import selected_policy
+    from uav_torchrl.training import load_checkpoint
+
+    try:
+        kind = checkpoint_kind(load_checkpoint(selected_policy(path)))
+    except ValueError as exc:
+        fail(f"checkpoints.{key}", path, str(exc))
+    expected = KIND_KEYS.get(key, "dqn")
+    if kind != expected:
+        words = {"team": "a team navigator", "dqn": "a DQN (Q-network)", "drl_ec3": "a DRL-EC3 (DDPG)"}
+        right = next((k for k, v in KIND_KEYS.items() if v == kind), "dqn (or navigator)")
+        fail(f"checkpoints.{key}", path, f"{words[kind]} checkpoint: give it as checkpoints.{right}")
 
 
 def replicates(cfg: DictConfig) -> list[dict[str, Any]]:
@@ -130,6 +161,18 @@ def run_dir_of_hydra() -> str:
     from hydra.core.hydra_config import HydraConfig
 
     return HydraConfig.get().runtime.output_dir
+
+
+def figure_main(name: str, figure: Callable[[DictConfig], Any]) -> Callable[[], Any]:
+    """A figure recipe's entry point: ``@hydra.main`` over configs/recipe/<name>.yaml running
+    ``figure(cfg)`` under run_or_exit (a bad input: one line, exit code 2)."""
+    import hydra
+
+    @hydra.main(config_path=os.path.join(CONFIGS, "recipe"), config_name=name, version_base="1.3")
+    def main(cfg: DictConfig) -> None:
+        run_or_exit(figure, cfg)
+
+    return main
 
 
 def setup(cfg: DictConfig) -> tuple[float, str, DictConfig, list[dict], dict[str, Any]]:
