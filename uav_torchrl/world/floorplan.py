@@ -88,16 +88,14 @@ def load_floorplan(name_or_path: str, area_m: float, grid_size: int = 32) -> Flo
 def unreachable_rooms(walls_m: torch.Tensor, area_m: float, grid_size: int) -> list[list[int]]:
     """The rooms no UAV can reach: groups of zones (index row * G + column, ascending) joined to each
     other but to neither base-station corner's zone (0 and G * G - 1) by zone-to-zone moves
-    (``geodesic.zone_distances``: 4-adjacent zones whose centres' segment touches no wall). [] when
+    (``generate.reachable_zones``: 4-adjacent zones whose centres' segment touches no wall). [] when
     every zone can be reached."""
-    from uav_torchrl.world.geodesic import UNREACHABLE, zone_distances
+    from uav_torchrl.world.generate import reachable_zones  # generate imports this module
 
-    dist = zone_distances(walls_m, area_m, grid_size)
-    left = (dist[0] >= UNREACHABLE) & (dist[-1] >= UNREACHABLE)
+    left = ~(reachable_zones(walls_m, area_m, grid_size, 0) | reachable_zones(walls_m, area_m, grid_size, grid_size**2 - 1))
     rooms = []
     while bool(left.any()):
-        first = int(left.nonzero()[0, 0])
-        room = left & (dist[first] < UNREACHABLE)
+        room = left & reachable_zones(walls_m, area_m, grid_size, int(left.nonzero()[0, 0]))
         rooms.append(room.nonzero()[:, 0].tolist())
         left &= ~room
     return rooms
@@ -111,16 +109,17 @@ def room_text(zones: list[int], grid_size: int) -> str:
             f"columns {min(cols)}-{max(cols)} (zone{'s' if len(zones) > 1 else ''} {listed})")
 
 
-_WARNED: set[tuple] = set()
+_ROOMS: dict[tuple, list[list[int]]] = {}  # (path, area, grid, walls) -> unreachable_rooms, warned once
 
 
 def warn_unreachable(path: Path, walls_m: torch.Tensor, area_m: float, grid_size: int) -> list[list[int]]:
     """One line ``warning: ...`` on stderr (once per plan and grid in a process) when the plan has
     rooms no UAV can reach; returns them (``unreachable_rooms``)."""
     key = (str(path), area_m, grid_size, tuple(walls_m.flatten().tolist()))
-    rooms = unreachable_rooms(walls_m, area_m, grid_size)
-    if rooms and key not in _WARNED:
-        _WARNED.add(key)
+    if key in _ROOMS:
+        return _ROOMS[key]
+    rooms = _ROOMS[key] = unreachable_rooms(walls_m, area_m, grid_size)
+    if rooms:
         print(f"warning: floorplan file {path}: {len(rooms)} room{'s' if len(rooms) > 1 else ''} no UAV can reach "
               f"from the base-station corners (on the {grid_size} x {grid_size} zone grid): "
               + "; ".join(room_text(r, grid_size) for r in rooms[:4]) + ("; ..." if len(rooms) > 4 else "")
