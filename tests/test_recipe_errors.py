@@ -272,3 +272,16 @@ def test_figure_defaults_pass_the_checks(figure):
     for quick in ("false", "true"):
         cfg = OmegaConf.merge(_figure_config(figure), OmegaConf.from_dotlist([f"quick={quick}"]))
         assert F.resolve(cfg, overrides=[f"quick={quick}"], log=lambda *_: None).seeds >= 1
+
+
+def test_hydras_advice_to_add_an_unknown_top_level_key_is_replaced():
+    """A mistyped top-level key: Hydra's '+key=value' advice would add a key nothing reads."""
+    from omegaconf.errors import ConfigKeyError
+
+    from uav_torchrl.cli import error_line
+
+    exc = ValueError("Could not override 'sede'.\nTo append to your config use +sede=3")
+    exc.__cause__ = ConfigKeyError("Key 'sede' is not in struct")
+    assert error_line(exc) == "error: sede=3: not a key of this recipe (a typo? + would add a key that nothing reads)"
+    dotted = ValueError("Could not override 'a.b'.\nTo append to your config use +a.b=3")
+    assert error_line(dotted).startswith("error: Could not override 'a.b'.")

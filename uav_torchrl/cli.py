@@ -67,6 +67,9 @@ def error_line(exc: BaseException) -> str:
     if isinstance(exc, FileNotFoundError) and exc.filename and str(exc.filename) not in parts[0]:
         parts = [f"{exc.strerror or 'no such file'}: {exc.filename}"]
     text = "; ".join(p.strip() for p in parts if p.strip()).split("Config search path:")[0]  # Hydra's appendix
+    typo = re.match(r"Could not override '([^'.]+)'\.\s+To append to your config use \+([^;\s]+)", text)
+    if typo:  # a top-level key the recipe does not have: Hydra's advice to add it with + would add an unread key
+        return f"error: {typo.group(2)}: not a key of this recipe (a typo? + would add a key that nothing reads)"
     return "error: " + " ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
@@ -138,7 +141,7 @@ def checked_env_config(fields: Mapping[str, Any] | None) -> Any:
 
     config = UAVEnvConfig.paper(**dict(fields or {}))
     if config.floorplan != "generated":
-        load_floorplan(config.floorplan, config.area_m)
+        load_floorplan(config.floorplan, config.area_m, config.grid_size)
     return config
 
 

@@ -105,7 +105,7 @@ class UAVNavigationEnv(EnvBase):
         self.pool: PlanPool | None = None
         self.plan_index: torch.Tensor | None = None
         if not self.generated:
-            floorplan = load_floorplan(c.floorplan, c.area_m)
+            floorplan = load_floorplan(c.floorplan, c.area_m, c.grid_size)
             self.walls_m = floorplan.walls_m.to(dev)
             self.wall_map = rasterise_walls(floorplan.walls_m, c.area_m, c.grid_size).to(dev)
             self.coverage = coverage_table(floorplan.walls_m, c.area_m, c.grid_size, c.coverage_range_m).to(dev)

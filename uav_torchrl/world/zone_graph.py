@@ -131,7 +131,7 @@ class ZoneGraph:
 
 @lru_cache(maxsize=16)
 def _zone_graph(floorplan: str, area_m: float, grid_size: int, coverage_range_m: float) -> ZoneGraph:
-    walls_m = load_floorplan(floorplan, area_m).walls_m
+    walls_m = load_floorplan(floorplan, area_m, grid_size).walls_m
     table = coverage_table(walls_m, area_m, grid_size, coverage_range_m)
     return _graph_of(walls_m, area_m, grid_size, table)
 
