@@ -38,14 +38,15 @@ def zone_neighbours(walls_m: torch.Tensor, area_m: float, grid_size: int) -> tor
     return torch.stack(out, -1)
 
 
-def all_pairs_hops(neighbours: torch.Tensor) -> torch.Tensor:
-    """Breadth-first distances between all zones: neighbours [M, D] (-1: no edge) -> hops [M, M]
-    float, ``UNREACHABLE`` where no path exists (SciPy's csgraph, unweighted, undirected)."""
+def all_pairs_hops(neighbours: torch.Tensor, sources: list[int] | None = None) -> torch.Tensor:
+    """Breadth-first distances between zones: neighbours [M, D] (-1: no edge) -> hops [M, M] float
+    (or [S, M] from the zones ``sources``), ``UNREACHABLE`` where no path exists (SciPy's csgraph,
+    unweighted, undirected)."""
     m = neighbours.shape[0]
     src, k = (neighbours >= 0).nonzero(as_tuple=True)
     dst = neighbours[src, k]
     graph = coo_matrix((np.ones(src.numel()), (src.numpy(), dst.numpy())), shape=(m, m)).tocsr()
-    hops = shortest_path(graph, method="D", directed=False, unweighted=True)
+    hops = shortest_path(graph, method="D", directed=False, unweighted=True, indices=sources)
     hops[~np.isfinite(hops)] = UNREACHABLE
     return torch.from_numpy(hops).float()
 
@@ -62,7 +63,7 @@ def zone_distances(walls_m: torch.Tensor, area_m: float, grid_size: int) -> torc
 
 def reachable_zones(walls_m: torch.Tensor, area_m: float, grid_size: int, start_zone: int) -> torch.Tensor:
     """[M] bool: the zones with a wall-free path from zone ``start_zone``."""
-    return all_pairs_hops(zone_neighbours(walls_m, area_m, grid_size))[start_zone] < UNREACHABLE
+    return all_pairs_hops(zone_neighbours(walls_m, area_m, grid_size), sources=[start_zone])[0] < UNREACHABLE
 
 
 def frontier_distance(
