@@ -115,6 +115,21 @@ def _cases():
         cases.append(("ddpg_ec3_train", args, words, name))
         cases.append(("bench_train", ["frames=1", *args], words, name))
     cases.append(("bench_train", ["frames=0"], ["frames=0", ">= 1"], "frames_zero"))
+    train = {  # dqn_train, the one runner's recipe (issue 32): refused before any file is written
+        "team_with_dqn_loss": (["model=team", "loss=dqn"], ["loss=dqn", "model=team trains with loss=mappo or loss=goal_dqn"]),
+        "unread_key": (["model=team", "buffer.size=5"], ["buffer.size", "not read by loss=mappo"]),
+        "unread_group_key": (["model=team", "exploration.eps_init=0.5"], ["exploration.eps_init", "not read by"]),
+        "lr_text": (["optim.lr=fast"], ["optim.lr='fast'", "number > 0"]),
+        "team_lr_text": (["model=team", "optim.lr=fast"], ["optim.lr='fast'", "number > 0"]),
+        "unknown_loss": (["loss=nonexistent"], ["loss/nonexistent", "Available options", "mappo"]),
+        "unknown_loss_name": (["loss.name=sarsa"], ["loss.name='sarsa'", "unknown", "goal_dqn"]),
+        "below_one_batch": (["model=team", "collector.total_frames=800"], ["collector.total_frames=800", "less than one batch"]),
+        "bad_loss_type": (["model=team", "loss.epochs=four"], ["loss:", "'four'", "Integer"]),
+        "navigator_needs_views": (["model=navigator", "env.observation=rss"], ["model=navigator", "env.observation=local"]),
+        "mistyped_top_key": (["sede=3"], ["sede=3", "not a key of this recipe"]),
+    }
+    for name, (args, words) in train.items():
+        cases.append(("dqn_train", args, words, name))
     cases.append(("summarize_runs", ["/nonexistent/runs"], ["folder=", "/nonexistent/runs", "metrics.json"], "missing_folder"))
     cases.append(("planner_agreement", ["{NOWHERE}"], ["{NOWHERE}", "does not exist"],
                   "missing_checkpoint"))
