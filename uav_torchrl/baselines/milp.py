@@ -48,7 +48,7 @@ def candidate_points(graph: ZoneGraph, config: UAVEnvConfig, points: str = "cent
     edge midpoints). ``cover`` is the env's own coverage rule (``world.covering_mask``) at each point.
     """
     from uav_torchrl.world import coverage_table, covering_mask
-    from uav_torchrl.world.floorplan import point_segment_distance_m
+    from uav_torchrl.world.motion import point_segment_distance_m
 
     g, m = graph.grid_size, graph.num_zones
     if points == "centres":

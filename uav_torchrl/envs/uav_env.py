@@ -19,7 +19,7 @@ from uav_torchrl import physics
 from uav_torchrl.envs import ec3
 from uav_torchrl.envs.config import HISTORY_SLOTS, UAVEnvConfig
 from uav_torchrl.envs.views import COARSE_CHANNELS, FINE_CHANNELS, local_views, scale_sinr, update_link_map, view_tables
-from uav_torchrl.world.floorplan import point_segment_distance_m
+from uav_torchrl.world.motion import point_segment_distance_m
 from uav_torchrl.world.generate import GENERATED, PlanPool, plan_pool
 from uav_torchrl.world.geodesic import zone_distances
 from uav_torchrl.world import (

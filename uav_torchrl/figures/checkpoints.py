@@ -16,7 +16,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-from uav_torchrl.figures.config import CONFIGS, _leaves, base_env_config, env_overrides
+from uav_torchrl.figures.config import CONFIGS, _leaves, base_env_config, env_overrides, selected_policy
 
 
 def _compose(config_name: str, overrides: Sequence[str]) -> DictConfig:
@@ -225,18 +225,6 @@ class Learned:
         """The checkpoints, for the figure's JSON."""
         return {"dqn_checkpoints": self.dqn, "navigator_checkpoints": self.navigator, "team_checkpoints": self.team,
                 "drl_ec3_checkpoints": self.drl_ec3, "drl_ec3_status": self.drl_ec3_status}
-
-
-def selected_policy(checkpoint: str) -> str:
-    """The policy a training run delivers: its best_policy.pt when eval.keep_best selected one
-    (metrics.json "selected"), else the checkpoint itself."""
-    run = os.path.dirname(checkpoint)
-    metrics = os.path.join(run, "metrics.json")
-    if os.path.basename(checkpoint) == "checkpoint.pt" and os.path.isfile(metrics):
-        chosen = (json.loads(Path(metrics).read_text()).get("selected") or {}).get("file")
-        if chosen and os.path.isfile(os.path.join(run, chosen)):
-            return os.path.join(run, chosen)
-    return checkpoint
 
 
 def navigator_checkpoints(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dict], log=print

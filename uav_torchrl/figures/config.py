@@ -99,11 +99,22 @@ KIND_KEYS = {"team": "team", "drl_ec3": "drl_ec3"}
 learning rate, a loss/observation) holds a Q-network (evaluation.checkpoint_kind "dqn")."""
 
 
+def selected_policy(checkpoint: str) -> str:
+    """The policy a training run delivers: its best_policy.pt when eval.keep_best selected one
+    (metrics.json "selected"), else the checkpoint itself."""
+    run = os.path.dirname(checkpoint)
+    metrics = os.path.join(run, "metrics.json")
+    if os.path.basename(checkpoint) == "checkpoint.pt" and os.path.isfile(metrics):
+        chosen = (json.loads(Path(metrics).read_text()).get("selected") or {}).get("file")
+        if chosen and os.path.isfile(os.path.join(run, chosen)):
+            return os.path.join(run, chosen)
+    return checkpoint
+
+
 def check_kind(key: str, path: str) -> None:
     """A one-line ValueError when the checkpoint given as ``checkpoints.<key>`` (a run's checkpoint.pt
     stands for the policy it selected) holds another kind of policy than the key names."""
     from uav_torchrl.evaluation import checkpoint_kind
-    from uav_torchrl.figures.checkpoints import selected_policy
     from uav_torchrl.training import load_checkpoint
 
     try:

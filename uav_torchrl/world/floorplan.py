@@ -10,6 +10,9 @@ from pathlib import Path
 import torch
 import yaml
 
+from uav_torchrl.world.geodesic import reachable_zones
+from uav_torchrl.world.motion import point_segment_distance_m
+
 FLOORPLAN_DIR = Path(__file__).parent / "floorplans"
 START_CLEARANCE_M = 10.0  # no wall may come this close to a base-station corner (UAVs start there)
 
@@ -88,9 +91,8 @@ def load_floorplan(name_or_path: str, area_m: float, grid_size: int = 32) -> Flo
 def unreachable_rooms(walls_m: torch.Tensor, area_m: float, grid_size: int) -> list[list[int]]:
     """The rooms no UAV can reach: groups of zones (index row * G + column, ascending) joined to each
     other but to neither base-station corner's zone (0 and G * G - 1) by zone-to-zone moves
-    (``generate.reachable_zones``: 4-adjacent zones whose centres' segment touches no wall). [] when
+    (``geodesic.reachable_zones``: 4-adjacent zones whose centres' segment touches no wall). [] when
     every zone can be reached."""
-    from uav_torchrl.world.generate import reachable_zones  # generate imports this module
 
     left = ~(reachable_zones(walls_m, area_m, grid_size, 0) | reachable_zones(walls_m, area_m, grid_size, grid_size**2 - 1))
     rooms = []
@@ -125,15 +127,3 @@ def warn_unreachable(path: Path, walls_m: torch.Tensor, area_m: float, grid_size
               + "; ".join(room_text(r, grid_size) for r in rooms[:4]) + ("; ..." if len(rooms) > 4 else "")
               + " (its zones count in the coverage score of every policy)", file=sys.stderr, flush=True)
     return rooms
-
-
-def point_segment_distance_m(point_m: torch.Tensor, walls_m: torch.Tensor) -> torch.Tensor:
-    """Distance from points [..., 2] to every segment: [..., W]. walls_m [W, 4], or [B, W, 4] with
-    B the points' first dim (NaN-padded rows give NaN, which compares False)."""
-    if walls_m.dim() == 3:
-        walls_m = walls_m.reshape(walls_m.shape[0], *([1] * (point_m.dim() - 2)), *walls_m.shape[1:])
-    a, b = walls_m[..., :2], walls_m[..., 2:]
-    ab = b - a
-    t = (((point_m[..., None, :] - a) * ab).sum(-1) / (ab * ab).sum(-1)).clamp(0.0, 1.0)
-    nearest = a + t[..., None] * ab
-    return torch.linalg.vector_norm(point_m[..., None, :] - nearest, dim=-1)

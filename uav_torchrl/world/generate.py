@@ -33,7 +33,8 @@ import torch
 import yaml
 
 from uav_torchrl.world.coverage import CoverageTable, _coverage_table, stack_coverage_tables
-from uav_torchrl.world.floorplan import START_CLEARANCE_M, Floorplan, point_segment_distance_m
+from uav_torchrl.world.floorplan import START_CLEARANCE_M, Floorplan
+from uav_torchrl.world.motion import point_segment_distance_m
 from uav_torchrl.world.geodesic import reachable_zones
 
 GENERATED = "generated"  # the UAVEnvConfig.floorplan value that selects procedural halls

@@ -69,8 +69,6 @@ def near_wall_index(walls_m: torch.Tensor, area_m: float, grid_size: int, reach_
     the start, hence within reach_m + half the zone diagonal of z's centre: exactly those are kept,
     so testing a move against its zone's walls gives the same answer as testing all walls.
     """
-    from uav_torchrl.world.floorplan import point_segment_distance_m
-
     p, w, _ = walls_m.shape
     zone_m = area_m / grid_size
     c = (torch.arange(grid_size, dtype=walls_m.dtype, device=walls_m.device) + 0.5) * zone_m
@@ -274,3 +272,15 @@ def clip_move(
     bad = hit & crosses_walls(position_m, new_position, walls_m)
     new_position = torch.where(bad[..., None], position_m, new_position)
     return new_position, hit, torch.where(bad, torch.zeros_like(flown_m), flown_m)
+
+
+def point_segment_distance_m(point_m: torch.Tensor, walls_m: torch.Tensor) -> torch.Tensor:
+    """Distance from points [..., 2] to every segment: [..., W]. walls_m [W, 4], or [B, W, 4] with
+    B the points' first dim (NaN-padded rows give NaN, which compares False)."""
+    if walls_m.dim() == 3:
+        walls_m = walls_m.reshape(walls_m.shape[0], *([1] * (point_m.dim() - 2)), *walls_m.shape[1:])
+    a, b = walls_m[..., :2], walls_m[..., 2:]
+    ab = b - a
+    t = (((point_m[..., None, :] - a) * ab).sum(-1) / (ab * ab).sum(-1)).clamp(0.0, 1.0)
+    nearest = a + t[..., None] * ab
+    return torch.linalg.vector_norm(point_m[..., None, :] - nearest, dim=-1)
