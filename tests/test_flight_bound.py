@@ -285,3 +285,53 @@ def test_every_preset_bound_is_shipped(preset, tmp_path):
     assert 0 < result["bound"] <= 1 and not list(tmp_path.iterdir())
     changed = config.replace(coverage_range_m=config.coverage_range_m + 1.0)
     assert bound_cache_key(changed, 5) not in shipped and bound_cache_key(config, 4) not in shipped
+
+
+def _tiny_lp():
+    """min -x1 - x2 s.t. x1 + 2 x2 <= 4, 3 x1 + x2 <= 6, x1 - x2 = 0.4, 0 <= x <= 10. By hand: x1 = 1.6,
+    x2 = 1.2 (the two inequalities meet there and x1 - x2 = 0.4 holds), optimum -2.8."""
+    import scipy.sparse as sp
+
+    a = sp.csr_matrix(np.array([[1.0, 2.0], [3.0, 1.0], [1.0, -1.0]]))
+    lo, hi = np.array([-np.inf, -np.inf, 0.4]), np.array([4.0, 6.0, 0.4])
+    return np.array([-1.0, -1.0]), a, lo, hi, np.zeros(2), np.full(2, 10.0)
+
+
+def test_certified_bound_of_the_exact_dual_is_the_optimum():
+    """At the optimum the rows 1 and 2 are tight; one dual: y = (-0.4, -0.2, 0) solves -1 = y1 + 3 y2,
+    -1 = 2 y1 + y2, and its dual objective 4 y1 + 6 y2 = -2.8 is the optimum."""
+    from uav_torchrl.baselines.flight_bound import certified_lower_bound
+
+    c, a, lo, hi, cl, cu = _tiny_lp()
+    assert certified_lower_bound(c, a, lo, hi, cl, cu, np.array([-0.4, -0.2, 0.0])) == pytest.approx(-2.8, abs=1e-8)
+    assert certified_lower_bound(c, a, lo, hi, cl, cu, np.array([-0.4, -0.2, 0.0])) <= -2.8
+
+
+def test_certified_bound_of_any_dual_is_below_the_optimum():
+    """Perturbed, wrong-signed, zero or huge duals: the value is a lower bound on the minimum (-2.8)
+    every time, and strictly below it away from an optimal dual."""
+    from uav_torchrl.baselines.flight_bound import certified_lower_bound
+
+    c, a, lo, hi, cl, cu = _tiny_lp()
+    rng = np.random.default_rng(0)
+    values = [certified_lower_bound(c, a, lo, hi, cl, cu, np.array([-0.4, -0.2, 0.0]) + rng.normal(0, s, 3))
+              for s in (1e-3, 0.1, 1.0, 100.0) for _ in range(50)]
+    values += [certified_lower_bound(c, a, lo, hi, cl, cu, y) for y in (np.zeros(3), np.array([5.0, 5.0, 5.0]))]
+    assert max(values) <= -2.8 + 1e-12
+    assert certified_lower_bound(c, a, lo, hi, cl, cu, np.zeros(3)) == pytest.approx(-20.0)  # boxes only
+    assert min(values) < -2.9
+
+
+def test_certified_solve_is_above_the_true_optimum_and_near_the_exact_lp(optima):
+    """The highspy solve certified by its dual vector: within 1e-5 of SciPy's exact LP optimum and, like
+    it, above the brute-force optimum; a solve stopped after 2 interior-point iterations is still a bound."""
+    from uav_torchrl.baselines.flight_bound import solve_lp_certified
+
+    for case in CASES:
+        cfg, _, opt = optima[case]
+        lp = build_flight_lp(cfg, 3)
+        exact = flight_upper_bound(cfg, coarse_slots=3, cache_dir=None)
+        got = solve_lp_certified(lp, "ipm", 60.0, verbose=False)
+        assert opt <= got["bound"] + 1e-12 and got["bound"] == pytest.approx(exact, abs=1e-5)
+        early = solve_lp_certified(lp, "ipm", 60.0, verbose=False, iteration_limit=2)
+        assert early["bound"] >= got["bound"] - 1e-9

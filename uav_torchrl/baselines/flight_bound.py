@@ -12,7 +12,8 @@ bounds the coverage score of every policy (the SINR condition is dropped: a rela
 - ``max_zones_in_disk``: the most zone centres one closed disk of radius R_c can hold;
 - ``build_flight_lp``: UAV flows between zones at coarse times tau_j (every ``coarse_slots`` slots),
   coverage variables per coarse time and zone;
-- ``flight_upper_bound(config)``: the optimum, solved with SciPy's HiGHS, cached per config.
+- ``flight_upper_bound(config)``: the optimum, solved with HiGHS (highspy) and certified from its dual
+  vector (``certified_lower_bound``: weak duality with the primal boxes), cached per config.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from uav_torchrl.envs import UAVEnvConfig
 from uav_torchrl.jsonio import dump_json
 from uav_torchrl.world import coverage_table, load_floorplan, zone_centres_m
 
-BOUND_VERSION = 1  # bump when the LP changes: cached values of older versions are ignored
+BOUND_VERSION = 2  # bump when the LP changes: cached values of older versions are ignored
 DEFAULT_CACHE_DIR = os.environ.get("UAV_TORCHRL_CACHE", "outputs/cache/flight_bound")
 SHIPPED_PATH = Path(__file__).with_name("flight_bounds.json")
 """The bounds of the built-in env presets (configs/env/*.yaml), keyed by cache key: written by
@@ -282,6 +283,10 @@ class FlightLP:
     scale: float  # score = -(c @ x) * scale
     sizes: dict[str, int]
     times: list[int]
+    y_time: np.ndarray | None = None  # [coverage vars]: the coarse time index j of each Y[j, m]
+    flow: dict[str, Any] | None = None  # the flow network: node_group, node_time [nodes], arc_from, arc_to
+    # [arcs] (node variable indices), group_k [groups], start_nodes (per group), disk_rows (the one-disk
+    # row of each coarse time, indices into a_ub); nodes are variables 0..nodes-1
 
 
 def start_groups(config: UAVEnvConfig) -> list[tuple[list[int], int]]:
@@ -428,7 +433,7 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5, block: int = 1)
     n_ub = 0
     y_start = n_nodes + n_arcs
     next_var = y_start
-    y_bounds = []
+    y_bounds, y_time, disk_rows = [], [], []
     cover_cache: dict[int, torch.Tensor] = {}
     zone_lb = torch.from_numpy(lb)
     for j, tau in enumerate(times):
@@ -455,6 +460,7 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5, block: int = 1)
         y_ids = np.arange(next_var, next_var + len(ms))
         next_var += len(ms)
         y_bounds.append(np.full(len(ms), float(count[j])))
+        y_time.append(np.full(len(ms), j))
         # Y[j, m] - count_j * sum of node masses that can cover m <= 0
         row_of_m = np.full(m, -1)
         row_of_m[ms] = np.arange(n_ub, n_ub + len(ms))
@@ -467,6 +473,7 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5, block: int = 1)
         ub_rows += [np.full(len(ms), n_ub), np.full(len(nodes_v), n_ub)]
         ub_cols += [y_ids, nodes_v]
         ub_vals += [np.ones(len(ms)), -float(count[j]) * cap[nodes_z]]
+        disk_rows.append(n_ub)
         n_ub += 1
     n_vars = next_var
     a_eq = sp.csr_matrix((np.concatenate(eq_vals), (np.concatenate(eq_rows), np.concatenate(eq_cols))),
@@ -475,16 +482,289 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5, block: int = 1)
                          shape=(n_ub, n_vars))
     cost = np.zeros(n_vars)
     cost[y_start:] = -1.0
+    # finite boxes implied by the rows (a group's mass and flows are at most its K_g, Y[j, m] at most
+    # n_j): they leave the LP's feasible set as it is and make the dual objective of any dual vector
+    # finite (certified_lower_bound)
+    group_k = np.array([float(k) for _, k in groups])
+    node_group = np.array([gi for gi, _, _ in node_zone_of_var], dtype=np.int64)
     bounds = np.zeros((n_vars, 2))
-    bounds[:, 1] = np.inf
+    bounds[:n_nodes, 1] = group_k[node_group]
+    bounds[n_nodes:y_start, 1] = group_k[node_group[arc_from]] if n_arcs else []
     bounds[y_start:, 1] = np.concatenate(y_bounds) if y_bounds else []
     return FlightLP(
         c=cost, a_ub=a_ub, b_ub=np.zeros(n_ub), a_eq=a_eq, b_eq=np.concatenate(b_eq), bounds=bounds,
         scale=1.0 / (c.episode_steps * m),
         sizes={"variables": n_vars, "nodes": n_nodes, "arcs": n_arcs, "coverage_vars": n_vars - y_start,
                "rows_eq": n_eq, "rows_ub": n_ub, "nonzeros": int(a_eq.nnz + a_ub.nnz)},
-        times=times,
+        times=times, y_time=np.concatenate(y_time) if y_time else np.zeros(0, dtype=np.int64),
+        flow={"node_group": node_group, "node_time": np.array([j for _, j, _ in node_zone_of_var], dtype=np.int64),
+              "arc_from": arc_from, "arc_to": arc_to, "group_k": group_k, "disk_rows": np.array(disk_rows, dtype=np.int64),
+              "start_nodes": [node_index[gi][0][start] for gi, (start, _) in enumerate(groups)]},
     )
+
+
+# --------------------------------------------------------------------------- certified value
+def stacked_rows(lp: FlightLP) -> tuple[Any, np.ndarray, np.ndarray]:
+    """The LP's rows as one matrix A [R, n] with row_lo <= A x <= row_hi (inequalities first)."""
+    import scipy.sparse as sp
+
+    a = sp.vstack([lp.a_ub, lp.a_eq]).tocsr()
+    lo = np.concatenate([np.full(lp.a_ub.shape[0], -np.inf), lp.b_eq])
+    hi = np.concatenate([lp.b_ub, lp.b_eq])
+    return a, lo, hi
+
+
+def certified_lower_bound(
+    c: np.ndarray, a: Any, row_lo: np.ndarray, row_hi: np.ndarray, col_lo: np.ndarray, col_hi: np.ndarray,
+    row_dual: np.ndarray,
+) -> float:
+    """A lower bound on min c @ x s.t. row_lo <= A x <= row_hi, col_lo <= x <= col_hi, from ANY row duals y [R].
+
+    Weak (Lagrangian) duality: for every feasible x, c x = (c - A^T y) x + y (A x) >= sum_j min over
+    x_j in [l_j, u_j] of d_j x_j + sum_i min over r_i in [lo_i, hi_i] of y_i r_i, with d = c - A^T y.
+    Entries of y that would make a row's term -inf (y_i > 0 on a row without a finite lower end, y_i < 0
+    without an upper end) are set to 0 first; the boxes must be finite where d_j could have either sign.
+    Float rounding is covered by a margin of 1e-12 of the terms' magnitudes. Shapes: c, col_lo, col_hi [n].
+    """
+    y = np.asarray(row_dual, dtype=np.float64).copy()
+    y[~np.isfinite(y)] = 0.0
+    y[(y > 0) & ~np.isfinite(row_lo)] = 0.0
+    y[(y < 0) & ~np.isfinite(row_hi)] = 0.0
+    d = np.asarray(c, dtype=np.float64) - a.T @ y
+    with np.errstate(invalid="ignore"):
+        row_terms = np.where(y > 0, y * row_lo, np.where(y < 0, y * row_hi, 0.0))
+        col_terms = np.where(d > 0, d * col_lo, np.where(d < 0, d * col_hi, 0.0))
+    if not (np.isfinite(row_terms).all() and np.isfinite(col_terms).all()):
+        return -math.inf
+    scale = abs(a).T @ np.abs(y) + np.abs(c)  # bounds the rounding error of d, per column
+    box = np.maximum(np.abs(col_lo), np.abs(col_hi))
+    margin = 1e-12 * (np.abs(row_terms).sum() + np.abs(col_terms).sum() + float(scale @ box)) + 1e-12
+    return float(math.fsum(row_terms) + math.fsum(col_terms) - margin)
+
+
+def lagrangian_bound(lp: FlightLP, v: np.ndarray) -> tuple[float, np.ndarray]:
+    """The Lagrangian bound of the flight LP for multipliers v >= 0 [rows_ub] of its inequality rows, with
+    the flow rows kept exact: (score bound, subgradient [rows_ub] of the bound in v, times T M).
+
+    For every feasible point x, score * T M = sum Y <= sum Y + v (b_ub - A_ub x) (b_ub = 0, v >= 0), and
+    the right side splits into the Y box (each Y at its upper end where 1 - (A_ub^T v)_Y > 0) plus a
+    linear function of the node masses over the flow polytope, whose maximum is K_g times the heaviest
+    path through the time-expanded graph for each group (a dynamic programme over the coarse times:
+    the polytope's vertices are paths). Valid for any v >= 0 (negative entries are set to 0).
+    """
+    f = lp.flow
+    v = np.maximum(np.asarray(v, dtype=np.float64), 0.0)
+    n_nodes = len(f["node_group"])
+    y0 = len(lp.c) - len(lp.y_time)
+    reduced = -(lp.a_ub.T @ v)  # [vars]: objective weight of each variable in the Lagrangian (max form)
+    gain_y = 1.0 + reduced[y0:]
+    y_up = lp.bounds[y0:, 1]
+    y_on = gain_y > 0
+    total = float(math.fsum(gain_y[y_on] * y_up[y_on]))
+    x = np.zeros(len(lp.c))
+    x[y0:][y_on] = y_up[y_on]
+    w = reduced[:n_nodes]
+    best = w.copy()  # best[node]: heaviest path weight from this node to the last coarse time
+    nxt = np.full(n_nodes, -1)
+    times = f["node_time"]
+    order = np.argsort(f["arc_from"], kind="stable")
+    a_from, a_to = f["arc_from"][order], f["arc_to"][order]
+    arc_time = times[a_from]
+    for j in range(int(times.max()) - 1, -1, -1):
+        sel = np.nonzero(arc_time == j)[0]
+        if len(sel) == 0:
+            continue
+        src, dst = a_from[sel], a_to[sel]
+        val = best[dst]
+        starts = np.r_[0, np.nonzero(np.diff(src))[0] + 1]
+        seg_max = np.maximum.reduceat(val, starts)
+        # the arc attaining the maximum of each source's segment
+        rep = np.repeat(seg_max, np.diff(np.r_[starts, len(src)]))
+        hit = np.nonzero(val >= rep)[0]
+        _, at = np.unique(np.searchsorted(starts, hit, side="right") - 1, return_index=True)
+        first = hit[at]  # per source: the first arc that attains its maximum
+        nodes = src[starts]
+        best[nodes] = w[nodes] + seg_max
+        nxt[nodes] = dst[first]
+    for gi, start in enumerate(f["start_nodes"]):
+        k = float(f["group_k"][gi])
+        node = int(start[np.argmax(best[start])])
+        total += k * float(best[node])
+        while node >= 0:
+            x[node] += k
+            node = int(nxt[node])
+    sub = -(lp.a_ub @ x)  # b_ub - A_ub x
+    margin = 1e-12 * (float(np.abs(reduced).sum()) * max(1.0, float(f["group_k"].sum())) + abs(total)) + 1e-12
+    return min(1.0, (total + margin) * lp.scale), sub
+
+
+def _smoothed_lagrangian(lp: FlightLP, v: np.ndarray, mu: float, arcs: tuple) -> tuple[float, np.ndarray]:
+    """lagrangian_bound with every max replaced by a log-sum-exp of temperature mu (an upper envelope
+    of it, within mu * log(choices)): (value * T M, gradient [rows_ub]). Used only to choose v."""
+    from scipy.special import expit, logsumexp
+
+    f = lp.flow
+    n_nodes = len(f["node_group"])
+    y0 = len(lp.c) - len(lp.y_time)
+    reduced = -(lp.a_ub.T @ v)
+    gain = (1.0 + reduced[y0:]) / mu
+    y_up = lp.bounds[y0:, 1]
+    value = float((mu * y_up * np.logaddexp(0.0, gain)).sum())
+    x = np.zeros(len(lp.c))
+    x[y0:] = y_up * expit(gain)
+    w = reduced[:n_nodes] / mu
+    beta = w.copy()
+    per_time, times = arcs
+    for j in range(len(per_time) - 1, -1, -1):
+        src, dst, starts, nodes = per_time[j]
+        if len(src) == 0:
+            continue
+        val = beta[dst]
+        top = np.maximum.reduceat(val, starts)
+        lse = top + np.log(np.add.reduceat(np.exp(val - np.repeat(top, np.diff(np.r_[starts, len(src)]))), starts))
+        beta[nodes] = w[nodes] + lse
+    prob = np.zeros(n_nodes)
+    for gi, start in enumerate(f["start_nodes"]):
+        k = float(f["group_k"][gi])
+        log_z = logsumexp(beta[start])
+        value += k * mu * log_z
+        prob[start] += k * np.exp(beta[start] - log_z)
+    for j in range(len(per_time)):
+        src, dst, starts, nodes = per_time[j]
+        if len(src) == 0:
+            continue
+        # P(arc) = P(src) * exp(beta[dst] - (beta[src] - w[src]))
+        pa = prob[src] * np.exp(beta[dst] - (beta[src] - w[src]))
+        prob += np.bincount(dst, weights=pa, minlength=n_nodes)
+    x[:n_nodes] = prob
+    return value, -(lp.a_ub @ x)
+
+
+def _arcs_by_time(lp: FlightLP) -> tuple:
+    f = lp.flow
+    times = f["node_time"]
+    order = np.argsort(f["arc_from"], kind="stable")
+    a_from, a_to = f["arc_from"][order], f["arc_to"][order]
+    arc_time = times[a_from]
+    per_time = []
+    for j in range(int(times.max())):
+        sel = np.nonzero(arc_time == j)[0]
+        src, dst = a_from[sel], a_to[sel]
+        starts = np.r_[0, np.nonzero(np.diff(src))[0] + 1] if len(src) else np.zeros(0, dtype=np.int64)
+        per_time.append((src, dst, starts, src[starts] if len(src) else src))
+    return per_time, times
+
+
+def smooth_lagrangian(lp: FlightLP, v: np.ndarray, temperatures=(1.0, 0.3, 0.1, 0.03, 0.01), iterations: int = 300,
+                      time_limit_s: float = 300.0, verbose: bool = False) -> tuple[float, np.ndarray]:
+    """Choose multipliers by L-BFGS-B on the smoothed Lagrangian (v >= 0), temperature by temperature,
+    each time scoring the exact lagrangian_bound (valid for any v): (best bound, its v)."""
+    from scipy.optimize import minimize
+
+    arcs = _arcs_by_time(lp)
+    v = np.maximum(np.asarray(v, dtype=np.float64), 0.0)
+    best, _ = lagrangian_bound(lp, v)
+    best_v, start = v.copy(), time.perf_counter()
+    for mu in temperatures:
+        left = time_limit_s - (time.perf_counter() - start)
+        if left <= 0:
+            break
+        deadline = time.perf_counter() + left
+
+        def fun(z):
+            if time.perf_counter() > deadline:
+                raise TimeoutError
+            val, grad = _smoothed_lagrangian(lp, z, mu, arcs)
+            return val * lp.scale, grad * lp.scale
+
+        try:
+            res = minimize(fun, v, jac=True, method="L-BFGS-B", bounds=[(0, None)] * len(v),
+                           options={"maxiter": iterations, "maxfun": 2 * iterations})
+            v = np.maximum(res.x, 0.0)
+        except TimeoutError:
+            pass
+        value, _ = lagrangian_bound(lp, v)
+        if value < best:
+            best, best_v = value, v.copy()
+        if verbose:
+            print(f"  smoothed Lagrangian, temperature {mu:g}: bound {value:.5f} (best {best:.5f}, "
+                  f"{time.perf_counter() - start:.0f} s)", flush=True)
+    return best, best_v
+
+
+def improve_lagrangian(lp: FlightLP, v: np.ndarray, iterations: int = 200, time_limit_s: float = 60.0,
+                       verbose: bool = False) -> tuple[float, np.ndarray]:
+    """Lower the Lagrangian bound from multipliers v by projected subgradient steps (Polyak-type steps
+    towards 97 % of the best bound so far, halved when a step does not improve): (best bound, its v).
+    Every iterate is a valid bound, so the best one is."""
+    v = np.maximum(np.asarray(v, dtype=np.float64), 0.0)
+    best, g = lagrangian_bound(lp, v)
+    best_v, theta, start = v.copy(), 1.0, time.perf_counter()
+    value = best
+    for it in range(iterations):
+        if time.perf_counter() - start > time_limit_s:
+            break
+        norm2 = float(g @ g)
+        if norm2 <= 0:
+            break
+        step = theta * (value - 0.97 * best) / lp.scale / norm2
+        v = np.maximum(v - step * g, 0.0)
+        value, g = lagrangian_bound(lp, v)
+        if value < best - 1e-12:
+            best, best_v = value, v.copy()
+        else:
+            theta *= 0.7
+        if verbose and it % 20 == 0:
+            print(f"  lagrangian iteration {it}: {value:.5f} (best {best:.5f})", flush=True)
+    return best, best_v
+
+
+def solve_lp_certified(lp: FlightLP, solver: str = "ipm", time_limit_s: float = 600.0, verbose: bool = True,
+                       presolve: bool = False, iteration_limit: int | None = None) -> dict[str, Any]:
+    """Solve the LP with HiGHS (highspy; solver "ipm", "hipo", "pdlp" or "simplex", no crossover) and
+    certify it: {"bound" (score, from certified_lower_bound of the returned row duals: valid whether or
+    not the solver converged), "primal_score" (the solver's objective, for information), "status", "gap"}."""
+    import highspy
+
+    a, lo, hi = stacked_rows(lp)
+    csc = a.tocsc()
+    model = highspy.HighsLp()
+    model.num_col_, model.num_row_ = a.shape[1], a.shape[0]
+    model.col_cost_ = lp.c
+    model.col_lower_, model.col_upper_ = lp.bounds[:, 0], lp.bounds[:, 1]
+    model.row_lower_, model.row_upper_ = lo, hi
+    model.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    model.a_matrix_.start_, model.a_matrix_.index_, model.a_matrix_.value_ = csc.indptr, csc.indices, csc.data
+    h = highspy.Highs()
+    for name, value in (("output_flag", bool(verbose)), ("solver", solver), ("run_crossover", "off"),
+                        ("presolve", "on" if presolve else "off"), ("time_limit", float(time_limit_s)),
+                        ("threads", 1)):
+        h.setOptionValue(name, value)
+    if iteration_limit is not None:
+        h.setOptionValue("ipm_iteration_limit", int(iteration_limit))
+        h.setOptionValue("pdlp_iteration_limit", int(iteration_limit))
+    h.passModel(model)
+    h.run()
+    sol = h.getSolution()
+    status = h.modelStatusToString(h.getModelStatus())
+    y = np.array(sol.row_dual) if sol.dual_valid else np.zeros(a.shape[0])
+    lower = certified_lower_bound(lp.c, a, lo, hi, lp.bounds[:, 0], lp.bounds[:, 1], y)
+    primal = -float(h.getInfo().objective_function_value) * lp.scale if sol.value_valid else math.nan
+    bound = min(1.0, -lower * lp.scale)
+    x = np.array(sol.col_value) if sol.value_valid else None
+    return {"bound": bound, "primal_score": primal, "status": status, "gap": bound - primal, "solver": solver, "x": x,
+            "row_dual": y}
+
+
+def coverage_profile(lp: FlightLP, x: np.ndarray, num_zones: int) -> np.ndarray:
+    """[coarse times]: the LP point's covered fraction of the zones per slot at each tau_j
+    (sum over m of Y[j, m] / (n_j M)); 0 where tau_j stands for no slot."""
+    y = x[-len(lp.y_time):]
+    count = lp.bounds[-len(lp.y_time):, 1]
+    per = np.bincount(lp.y_time, weights=y, minlength=len(lp.times))
+    slots = np.zeros(len(lp.times))
+    slots[lp.y_time] = count
+    return np.where(slots > 0, per / np.maximum(slots, 1) / num_zones, 0.0)
 
 
 # --------------------------------------------------------------------------- solve + cache
@@ -542,7 +822,7 @@ def solve_flight_bound(
     *,
     coarse_slots: int = 5,
     block: int | None = None,
-    time_limit_s: float = 1800.0,
+    time_limit_s: float = 600.0,
     cache_dir: str | os.PathLike | None = DEFAULT_CACHE_DIR,
     verbose: bool = True,
 ) -> dict[str, Any]:
@@ -575,25 +855,20 @@ def solve_flight_bound(
 
 def _solve(config: UAVEnvConfig, coarse_slots: int, block: int, time_limit_s: float, verbose: bool, key: str,
            path: Path | None) -> dict[str, Any]:
-    """Build and solve the LP of solve_flight_bound, keep its result in memory and (path) as JSON."""
-    from scipy.optimize import linprog
-
+    """Build the LP of solve_flight_bound, solve it with HiGHS's interior point method (highspy, no
+    crossover, at most time_limit_s) and certify the value from the dual vector (solve_lp_certified:
+    a bound whether or not the solver converged); keep the result in memory and (path) as JSON."""
     start, cpu = time.perf_counter(), time.process_time()
     lp = build_flight_lp(config, coarse_slots, block)
     built = time.perf_counter()
     if verbose:
         print(solve_announcement(lp.sizes, time_limit_s), flush=True)
-    res = linprog(lp.c, A_ub=lp.a_ub, b_ub=lp.b_ub, A_eq=lp.a_eq, b_eq=lp.b_eq, bounds=lp.bounds, method="highs-ipm",
-                  options={"time_limit": float(time_limit_s), "disp": bool(verbose), "presolve": True})
+    res = solve_lp_certified(lp, "ipm", time_limit_s, verbose)
     solved = time.perf_counter()
-    if res.status != 0:
-        raise RuntimeError(f"flight bound LP not solved to optimality: status {res.status} ({res.message}); "
-                           f"raise time_limit_s={time_limit_s} or coarse_slots={coarse_slots}")
-    # HiGHS stops at relative dual / primal tolerances ~1e-7: add a margin so the value stays a bound
-    value = min(1.0, -res.fun * lp.scale * (1 + 1e-6) + 1e-6)
-    result = {"bound": value, "build_time_s": built - start, "solve_time_s": solved - built,
-              "cpu_time_s": time.process_time() - cpu, "sizes": lp.sizes,
-              "status": res.message, "coarse_slots": coarse_slots, "block": block, "config": {f: getattr(config, f) for f in BOUND_FIELDS}}
+    result = {"bound": res["bound"], "primal_score": res["primal_score"], "build_time_s": built - start,
+              "solve_time_s": solved - built, "cpu_time_s": time.process_time() - cpu, "sizes": lp.sizes,
+              "status": f"HiGHS {res['solver']}: {res['status']}; certified from the dual vector",
+              "coarse_slots": coarse_slots, "block": block, "config": {f: getattr(config, f) for f in BOUND_FIELDS}}
     _MEMORY[key] = result
     if path is not None:
         dump_json(result, path)
@@ -611,6 +886,7 @@ def flight_upper_bound(config: UAVEnvConfig, **options: Any) -> float:
     number n_j, at most n_j times the UAV mass at tau_j that can cover m within the generous sets
     (expanded by the flight between t and tau_j), and sum_m Y[j, m] <= n_j * sum_z cap(z) mass(z).
     Objective: sum Y / (T M). Options: coarse_slots (5), block (default_block: masses on block x block
-    squares of zones, build_flight_lp), time_limit_s (1800), cache_dir, verbose.
+    squares of zones, build_flight_lp), time_limit_s (600; the value is certified from the dual vector
+    whether or not the solver converged by then), cache_dir, verbose.
     """
     return float(solve_flight_bound(config, **options)["bound"])
