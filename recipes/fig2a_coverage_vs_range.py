@@ -53,10 +53,10 @@ def figure(cfg: DictConfig) -> None:
     opts = {"cache_dir": f"{cfg.cache_dir}/flight_bound", **OmegaConf.to_container(cfg.flight_bound_options, resolve=True)}
     for r, config in zip(cfg.ranges_zones, configs):
         if cfg.flight_bound:  # one value per config (it holds for every seed), cached under cache_dir
-            try:
+            try:  # the Lagrangian bound is certified at any time limit; only method=highs can stop short
                 value = solve_flight_bound(config, **opts)["bound"]
                 print(f"R_c={r:.2f} zones flight-aware upper bound={value:.3f}")
-            except RuntimeError as exc:  # HiGHS stopped short (its time limit): a gap in the series, not a lost figure
+            except RuntimeError as exc:
                 value = None
                 print(f"R_c={r:.2f} zones flight-aware upper bound: left out, {exc}")
             flight.append([value] * len(reps))
@@ -64,7 +64,7 @@ def figure(cfg: DictConfig) -> None:
     # ---- CSV rows and plot
     rows, summary = [], {}
     plt = F.apply_style()
-    fig, ax = plt.subplots(figsize=(6.2, 4.2))
+    fig, ax = plt.subplots(figsize=(8.4, 4.2))
     x = [float(r) for r in cfg.ranges_zones]
     series = [(p, [[v["coverage_score"] for v in vals] for vals in per_point[p]],
                [[v["fairness"] for v in vals] for vals in per_point[p]]) for p in policies]
@@ -93,9 +93,12 @@ def figure(cfg: DictConfig) -> None:
     ax.set_ylabel("coverage score (mean over zones of $F_m/T$)")
     ax.set_ylim(bottom=0)
     ax.set_title(f"Fig. 2(a): coverage vs range, K={base.num_uavs}, {F.band_note(len(reps))}")
-    ax.legend(loc="upper left", ncol=1, framealpha=0.9)
+    # the legend (and any note) beside the axes, so that it covers no data
+    legend = ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), ncol=1, framealpha=0.9, borderaxespad=0.0)
     if not learned.drl_ec3:
-        ax.text(0.99, 0.02, f"DRL-EC3 {learned.drl_ec3_status}", transform=ax.transAxes, ha="right", va="bottom", fontsize=7)
+        ax.annotate(f"DRL-EC3 {learned.drl_ec3_status}", xy=(1.02, 0.0), xycoords="axes fraction", ha="left",
+                    va="bottom", fontsize=7, wrap=True, annotation_clip=False)
+    legend.set_in_layout(True)
     paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start,
                             columns=["method", "range_zones", "range_m", "coverage_mean", "coverage_ci_low",
                                      "coverage_ci_high", "n", "fairness_mean", "per_seed"],

@@ -119,11 +119,12 @@ def test_bound_is_above_the_true_optimum(optima, case, coarse_slots):
 @pytest.mark.parametrize("case", CASES)
 def test_block_bound_is_a_looser_bound(optima, case):
     """Masses on block x block squares of zones (block 2, 3 on the 6 x 6 halls): still above the true
-    optimum, and at least the zone LP's optimum (a relaxation of it)."""
+    optimum, and at least the zone LP's optimum (a relaxation of it; both LPs solved exactly)."""
     cfg, _, opt = optima[case]
-    exact = flight_upper_bound(cfg, coarse_slots=3, block=1, cache_dir=None)
+    exact = flight_upper_bound(cfg, coarse_slots=3, block=1, method="highs", cache_dir=None)
     for block in (2, 3):
-        assert opt <= exact + 1e-9 <= flight_upper_bound(cfg, coarse_slots=3, block=block, cache_dir=None) + 2e-9
+        looser = flight_upper_bound(cfg, coarse_slots=3, block=block, method="highs", cache_dir=None)
+        assert opt <= exact + 1e-9 <= looser + 2e-9
 
 
 def test_block_nodes_by_hand():
@@ -213,8 +214,8 @@ def test_distance_lower_bound_holds_along_real_flights():
 
 
 def test_bound_is_cached_and_a_solve_says_so_first(tmp_path, optima, capfd):
-    """A solve prints one line first (its size, an estimate, the option that skips it), then HiGHS's
-    log; the cached second call prints nothing."""
+    """A solve prints one line first (its size, an estimate, the option that skips it), then a line per
+    temperature of the Lagrangian; the cached second call prints nothing."""
     cfg = optima[("open", 2, 5)][0]
     first = solve_flight_bound(cfg, coarse_slots=2, cache_dir=tmp_path)
     said = capfd.readouterr().out.splitlines()
@@ -223,7 +224,7 @@ def test_bound_is_cached_and_a_solve_says_so_first(tmp_path, optima, capfd):
     assert len(list(tmp_path.glob("*.json"))) == 1
     assert said[0].startswith("flight-aware bound: solving an LP of ") and "flight_bound=false skips it" in said[0]
     assert f"{first['sizes']['variables']:,} variables" in said[0]
-    assert any("HiGHS" in line for line in said[1:])  # the solver's progress log
+    assert any("temperature" in line for line in said[1:])  # the solver's progress
     assert capfd.readouterr().out == ""
 
 
@@ -322,16 +323,24 @@ def test_certified_bound_of_any_dual_is_below_the_optimum():
     assert min(values) < -2.9
 
 
-def test_certified_solve_is_above_the_true_optimum_and_near_the_exact_lp(optima):
-    """The highspy solve certified by its dual vector: within 1e-5 of SciPy's exact LP optimum and, like
-    it, above the brute-force optimum; a solve stopped after 2 interior-point iterations is still a bound."""
-    from uav_torchrl.baselines.flight_bound import solve_lp_certified
+def test_lagrangian_bound_is_above_the_true_optimum_and_near_the_exact_lp(optima):
+    """The Lagrangian bound: with no multipliers it is the trivial bound (every coverable zone in every
+    slot), from the one-disk start it is at most K c_max / M, after lagrangian_solve within 2e-3 of
+    SciPy's exact LP optimum and, like it, above the brute-force optimum; random multipliers give
+    values above the LP optimum too (weak duality)."""
+    from uav_torchrl.baselines.flight_bound import lagrangian_bound, lagrangian_solve, solve_lp_exact
 
+    rng = np.random.default_rng(0)
     for case in CASES:
         cfg, _, opt = optima[case]
         lp = build_flight_lp(cfg, 3)
-        exact = flight_upper_bound(cfg, coarse_slots=3, cache_dir=None)
-        got = solve_lp_certified(lp, "ipm", 60.0, verbose=False)
-        assert opt <= got["bound"] + 1e-12 and got["bound"] == pytest.approx(exact, abs=1e-5)
-        early = solve_lp_certified(lp, "ipm", 60.0, verbose=False, iteration_limit=2)
-        assert early["bound"] >= got["bound"] - 1e-9
+        exact = solve_lp_exact(lp)
+        got, v = lagrangian_solve(lp, time_limit_s=60.0)
+        assert opt <= exact + 1e-9 <= got + 2e-9 and got <= exact + 2e-3
+        trivial = float(lp.bounds[len(lp.c) - len(lp.y_time):, 1].sum()) * lp.scale
+        assert lagrangian_bound(lp, np.zeros_like(v)) == pytest.approx(min(1.0, trivial))
+        disk = np.zeros_like(v)
+        disk[lp.flow["disk_rows"]] = 1.0
+        assert lagrangian_bound(lp, disk) <= cfg.num_uavs * max_zones_in_disk(cfg.coverage_range_m / cfg.zone_m) / cfg.num_zones + 1e-9
+        for scale in (0.01, 0.3, 3.0):
+            assert lagrangian_bound(lp, v + rng.normal(0, scale, v.shape)) >= exact - 1e-9

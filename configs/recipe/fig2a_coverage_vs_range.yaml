@@ -39,7 +39,7 @@ policies: [team, navigator, dqn, random, greedy, lloyd, evolutionary, frontier, 
 upper_bound: true        # static greedy placement (ignores flight): a reference, not a bound
 upper_bound_options: {rounds: 3, link_draws: 4}
 flight_bound: true       # the flight-aware LP upper bound, cached per config under cache_dir/flight_bound
-flight_bound_options: {} # e.g. {coarse_slots: 5}
+flight_bound_options: {} # e.g. {coarse_slots: 5, time_limit_s: 600}; the paper preset's 7 ranges are shipped
 baseline_options:        # per-baseline constructor options
   milp: {time_limit_s: 60}
 
@@ -62,6 +62,7 @@ quick_profile:
                 model.conv_channels=4, loss.minibatch_size=4]
   drl_ec3:
     train: false
+  upper_bound: false     # the static placement (~0.75, it ignores the flight) would squash the 30-slot curves (<= 0.2)
   upper_bound_options: {rounds: 1, link_draws: 1}
   baseline_options:
     milp: {time_limit_s: 5, link_draws: 1}

@@ -12,8 +12,11 @@ bounds the coverage score of every policy (the SINR condition is dropped: a rela
 - ``max_zones_in_disk``: the most zone centres one closed disk of radius R_c can hold;
 - ``build_flight_lp``: UAV flows between zones at coarse times tau_j (every ``coarse_slots`` slots),
   coverage variables per coarse time and zone;
-- ``flight_upper_bound(config)``: the optimum, solved with HiGHS (highspy) and certified from its dual
-  vector (``certified_lower_bound``: weak duality with the primal boxes), cached per config.
+- ``lagrangian_bound``: the LP's Lagrangian value for ANY multipliers of its coverage rows, the flow rows
+  kept exact (a heaviest-path dynamic programme per take-off group): a certified bound whether or not
+  the multipliers are optimal; ``lagrangian_solve`` chooses them (L-BFGS-B on a log-sum-exp smoothing);
+- ``certified_lower_bound``: weak duality with the primal boxes for any LP and any dual vector;
+- ``flight_upper_bound(config)``: the least Lagrangian bound found, cached per config.
 """
 
 from __future__ import annotations
@@ -542,229 +545,142 @@ def certified_lower_bound(
     return float(math.fsum(row_terms) + math.fsum(col_terms) - margin)
 
 
-def lagrangian_bound(lp: FlightLP, v: np.ndarray) -> tuple[float, np.ndarray]:
-    """The Lagrangian bound of the flight LP for multipliers v >= 0 [rows_ub] of its inequality rows, with
-    the flow rows kept exact: (score bound, subgradient [rows_ub] of the bound in v, times T M).
+def _arcs_by_time(lp: FlightLP) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per coarse step j: (src, dst [arcs from time j, sorted by src], segment starts, the distinct
+    src), for the dynamic programmes over the flow network."""
+    f = lp.flow
+    order = np.argsort(f["arc_from"], kind="stable")
+    a_from, a_to = f["arc_from"][order], f["arc_to"][order]
+    arc_time = f["node_time"][a_from]
+    per_time = []
+    for j in range(int(f["node_time"].max()) if len(a_from) else 0):
+        sel = np.nonzero(arc_time == j)[0]
+        src, dst = a_from[sel], a_to[sel]
+        starts = np.r_[0, np.nonzero(np.diff(src))[0] + 1] if len(src) else np.zeros(0, dtype=np.int64)
+        per_time.append((src, dst, starts, src[starts]))
+    return per_time
 
-    For every feasible point x, score * T M = sum Y <= sum Y + v (b_ub - A_ub x) (b_ub = 0, v >= 0), and
-    the right side splits into the Y box (each Y at its upper end where 1 - (A_ub^T v)_Y > 0) plus a
-    linear function of the node masses over the flow polytope, whose maximum is K_g times the heaviest
-    path through the time-expanded graph for each group (a dynamic programme over the coarse times:
-    the polytope's vertices are paths). Valid for any v >= 0 (negative entries are set to 0).
+
+def lagrangian_bound(lp: FlightLP, v: np.ndarray, arcs: list | None = None) -> float:
+    """The flight LP's Lagrangian bound (a score) for multipliers v [rows_ub] of its inequality rows,
+    with the flow rows kept exact. Valid for ANY v (negative entries count as 0).
+
+    For every feasible x: sum Y <= sum Y + v (b_ub - A_ub x) (b_ub = 0, v >= 0) = sum over the
+    variables of their weight d = (1 on Y) - A_ub^T v times x. Its maximum over the Y box is the sum of
+    the positive weights times the Y upper ends; over the flow polytope (K_g units from the start
+    zones through the time-expanded graph, a network matrix: its vertices are integral paths) it is
+    K_g times the heaviest path of each group, by a dynamic programme backwards over the coarse times.
+    So the value is at least the LP optimum (equal at an optimal dual), hence above every policy.
+    A margin of 1e-12 of the magnitudes covers float rounding.
     """
     f = lp.flow
+    arcs = _arcs_by_time(lp) if arcs is None else arcs
     v = np.maximum(np.asarray(v, dtype=np.float64), 0.0)
     n_nodes = len(f["node_group"])
     y0 = len(lp.c) - len(lp.y_time)
-    reduced = -(lp.a_ub.T @ v)  # [vars]: objective weight of each variable in the Lagrangian (max form)
-    gain_y = 1.0 + reduced[y0:]
-    y_up = lp.bounds[y0:, 1]
-    y_on = gain_y > 0
-    total = float(math.fsum(gain_y[y_on] * y_up[y_on]))
-    x = np.zeros(len(lp.c))
-    x[y0:][y_on] = y_up[y_on]
-    w = reduced[:n_nodes]
-    best = w.copy()  # best[node]: heaviest path weight from this node to the last coarse time
-    nxt = np.full(n_nodes, -1)
-    times = f["node_time"]
-    order = np.argsort(f["arc_from"], kind="stable")
-    a_from, a_to = f["arc_from"][order], f["arc_to"][order]
-    arc_time = times[a_from]
-    for j in range(int(times.max()) - 1, -1, -1):
-        sel = np.nonzero(arc_time == j)[0]
-        if len(sel) == 0:
-            continue
-        src, dst = a_from[sel], a_to[sel]
-        val = best[dst]
-        starts = np.r_[0, np.nonzero(np.diff(src))[0] + 1]
-        seg_max = np.maximum.reduceat(val, starts)
-        # the arc attaining the maximum of each source's segment
-        rep = np.repeat(seg_max, np.diff(np.r_[starts, len(src)]))
-        hit = np.nonzero(val >= rep)[0]
-        _, at = np.unique(np.searchsorted(starts, hit, side="right") - 1, return_index=True)
-        first = hit[at]  # per source: the first arc that attains its maximum
-        nodes = src[starts]
-        best[nodes] = w[nodes] + seg_max
-        nxt[nodes] = dst[first]
+    weight = -(lp.a_ub.T @ v)
+    gain = 1.0 + weight[y0:]
+    total = math.fsum(np.maximum(gain, 0.0) * lp.bounds[y0:, 1])
+    best = weight[:n_nodes].copy()  # heaviest path weight from each node to the last coarse time
+    for src, dst, starts, nodes in reversed(arcs):
+        if len(src):
+            best[nodes] = weight[nodes] + np.maximum.reduceat(best[dst], starts)
     for gi, start in enumerate(f["start_nodes"]):
-        k = float(f["group_k"][gi])
-        node = int(start[np.argmax(best[start])])
-        total += k * float(best[node])
-        while node >= 0:
-            x[node] += k
-            node = int(nxt[node])
-    sub = -(lp.a_ub @ x)  # b_ub - A_ub x
-    margin = 1e-12 * (float(np.abs(reduced).sum()) * max(1.0, float(f["group_k"].sum())) + abs(total)) + 1e-12
-    return min(1.0, (total + margin) * lp.scale), sub
+        total += float(f["group_k"][gi]) * float(best[start].max())
+    margin = 1e-12 * (float(np.abs(weight).sum()) * max(1.0, float(f["group_k"].sum())) + abs(total)) + 1e-12
+    return min(1.0, (total + margin) * lp.scale)
 
 
-def _smoothed_lagrangian(lp: FlightLP, v: np.ndarray, mu: float, arcs: tuple) -> tuple[float, np.ndarray]:
-    """lagrangian_bound with every max replaced by a log-sum-exp of temperature mu (an upper envelope
-    of it, within mu * log(choices)): (value * T M, gradient [rows_ub]). Used only to choose v."""
+def _smoothed_lagrangian(lp: FlightLP, v: np.ndarray, mu: float, arcs: list, primal: bool = False):
+    """lagrangian_bound (times T M) with every max replaced by a log-sum-exp of temperature mu (above it,
+    by at most mu times the log of the choices): (value, gradient [rows_ub]), and with ``primal`` the
+    soft maximiser x [vars] too (near an LP optimum at a low mu). Only to choose v."""
     from scipy.special import expit, logsumexp
 
     f = lp.flow
     n_nodes = len(f["node_group"])
     y0 = len(lp.c) - len(lp.y_time)
-    reduced = -(lp.a_ub.T @ v)
-    gain = (1.0 + reduced[y0:]) / mu
+    weight = -(lp.a_ub.T @ v)
+    gain = (1.0 + weight[y0:]) / mu
     y_up = lp.bounds[y0:, 1]
     value = float((mu * y_up * np.logaddexp(0.0, gain)).sum())
     x = np.zeros(len(lp.c))
     x[y0:] = y_up * expit(gain)
-    w = reduced[:n_nodes] / mu
-    beta = w.copy()
-    per_time, times = arcs
-    for j in range(len(per_time) - 1, -1, -1):
-        src, dst, starts, nodes = per_time[j]
-        if len(src) == 0:
-            continue
-        val = beta[dst]
-        top = np.maximum.reduceat(val, starts)
-        lse = top + np.log(np.add.reduceat(np.exp(val - np.repeat(top, np.diff(np.r_[starts, len(src)]))), starts))
-        beta[nodes] = w[nodes] + lse
-    prob = np.zeros(n_nodes)
+    w = weight[:n_nodes] / mu
+    beta = w.copy()  # log of the summed exp(path weight / mu) from each node on
+    for src, dst, starts, nodes in reversed(arcs):
+        if len(src):
+            val = beta[dst]
+            top = np.maximum.reduceat(val, starts)
+            spread = np.exp(val - np.repeat(top, np.diff(np.r_[starts, len(src)])))
+            beta[nodes] = w[nodes] + top + np.log(np.add.reduceat(spread, starts))
+    prob = np.zeros(n_nodes)  # expected UAVs per node under the Gibbs distribution of the paths
     for gi, start in enumerate(f["start_nodes"]):
-        k = float(f["group_k"][gi])
-        log_z = logsumexp(beta[start])
+        k, log_z = float(f["group_k"][gi]), logsumexp(beta[start])
         value += k * mu * log_z
         prob[start] += k * np.exp(beta[start] - log_z)
-    for j in range(len(per_time)):
-        src, dst, starts, nodes = per_time[j]
-        if len(src) == 0:
-            continue
-        # P(arc) = P(src) * exp(beta[dst] - (beta[src] - w[src]))
-        pa = prob[src] * np.exp(beta[dst] - (beta[src] - w[src]))
-        prob += np.bincount(dst, weights=pa, minlength=n_nodes)
+    for src, dst, starts, nodes in arcs:
+        if len(src):
+            prob += np.bincount(dst, weights=prob[src] * np.exp(beta[dst] - beta[src] + w[src]), minlength=n_nodes)
     x[:n_nodes] = prob
-    return value, -(lp.a_ub @ x)
+    return (value, -(lp.a_ub @ x), x) if primal else (value, -(lp.a_ub @ x))
 
 
-def _arcs_by_time(lp: FlightLP) -> tuple:
-    f = lp.flow
-    times = f["node_time"]
-    order = np.argsort(f["arc_from"], kind="stable")
-    a_from, a_to = f["arc_from"][order], f["arc_to"][order]
-    arc_time = times[a_from]
-    per_time = []
-    for j in range(int(times.max())):
-        sel = np.nonzero(arc_time == j)[0]
-        src, dst = a_from[sel], a_to[sel]
-        starts = np.r_[0, np.nonzero(np.diff(src))[0] + 1] if len(src) else np.zeros(0, dtype=np.int64)
-        per_time.append((src, dst, starts, src[starts] if len(src) else src))
-    return per_time, times
+TEMPERATURES = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003)
 
 
-def smooth_lagrangian(lp: FlightLP, v: np.ndarray, temperatures=(1.0, 0.3, 0.1, 0.03, 0.01), iterations: int = 300,
-                      time_limit_s: float = 300.0, verbose: bool = False) -> tuple[float, np.ndarray]:
-    """Choose multipliers by L-BFGS-B on the smoothed Lagrangian (v >= 0), temperature by temperature,
-    each time scoring the exact lagrangian_bound (valid for any v): (best bound, its v)."""
+def lagrangian_solve(lp: FlightLP, v: np.ndarray | None = None, temperatures=TEMPERATURES, iterations: int = 300,
+                     time_limit_s: float = 600.0, verbose: bool = False) -> tuple[float, np.ndarray]:
+    """Multipliers by L-BFGS-B (v >= 0) on the smoothed Lagrangian, one temperature after another (each
+    from the last one's v), scoring each with the exact lagrangian_bound: (least bound, its v [rows_ub]).
+    Start (v None): 1 on the one-disk rows (the bound K c_max / M), 0 elsewhere."""
     from scipy.optimize import minimize
 
     arcs = _arcs_by_time(lp)
+    if v is None:
+        v = np.zeros(lp.a_ub.shape[0])
+        v[lp.flow["disk_rows"]] = 1.0
     v = np.maximum(np.asarray(v, dtype=np.float64), 0.0)
-    best, _ = lagrangian_bound(lp, v)
-    best_v, start = v.copy(), time.perf_counter()
+    best, best_v, start = lagrangian_bound(lp, v, arcs), v.copy(), time.perf_counter()
+    deadline = start + time_limit_s
+
+    def fun(z, mu):
+        if time.perf_counter() > deadline:
+            raise TimeoutError
+        val, grad = _smoothed_lagrangian(lp, z, mu, arcs)
+        return val * lp.scale, grad * lp.scale
+
     for mu in temperatures:
-        left = time_limit_s - (time.perf_counter() - start)
-        if left <= 0:
+        if time.perf_counter() > deadline:
             break
-        deadline = time.perf_counter() + left
-
-        def fun(z):
-            if time.perf_counter() > deadline:
-                raise TimeoutError
-            val, grad = _smoothed_lagrangian(lp, z, mu, arcs)
-            return val * lp.scale, grad * lp.scale
-
+        trace = []
         try:
-            res = minimize(fun, v, jac=True, method="L-BFGS-B", bounds=[(0, None)] * len(v),
-                           options={"maxiter": iterations, "maxfun": 2 * iterations})
+            res = minimize(fun, v, args=(mu,), jac=True, method="L-BFGS-B", bounds=[(0, None)] * len(v),
+                           callback=lambda z: trace.append(z.copy()), options={"maxiter": iterations})
             v = np.maximum(res.x, 0.0)
-        except TimeoutError:
-            pass
-        value, _ = lagrangian_bound(lp, v)
+        except TimeoutError:  # the last accepted iterate of this temperature
+            v = trace[-1] if trace else v
+        value = lagrangian_bound(lp, v, arcs)
         if value < best:
             best, best_v = value, v.copy()
         if verbose:
-            print(f"  smoothed Lagrangian, temperature {mu:g}: bound {value:.5f} (best {best:.5f}, "
+            print(f"flight-aware bound: temperature {mu:g}: {value:.5f} (least {best:.5f}, "
                   f"{time.perf_counter() - start:.0f} s)", flush=True)
     return best, best_v
 
 
-def improve_lagrangian(lp: FlightLP, v: np.ndarray, iterations: int = 200, time_limit_s: float = 60.0,
-                       verbose: bool = False) -> tuple[float, np.ndarray]:
-    """Lower the Lagrangian bound from multipliers v by projected subgradient steps (Polyak-type steps
-    towards 97 % of the best bound so far, halved when a step does not improve): (best bound, its v).
-    Every iterate is a valid bound, so the best one is."""
-    v = np.maximum(np.asarray(v, dtype=np.float64), 0.0)
-    best, g = lagrangian_bound(lp, v)
-    best_v, theta, start = v.copy(), 1.0, time.perf_counter()
-    value = best
-    for it in range(iterations):
-        if time.perf_counter() - start > time_limit_s:
-            break
-        norm2 = float(g @ g)
-        if norm2 <= 0:
-            break
-        step = theta * (value - 0.97 * best) / lp.scale / norm2
-        v = np.maximum(v - step * g, 0.0)
-        value, g = lagrangian_bound(lp, v)
-        if value < best - 1e-12:
-            best, best_v = value, v.copy()
-        else:
-            theta *= 0.7
-        if verbose and it % 20 == 0:
-            print(f"  lagrangian iteration {it}: {value:.5f} (best {best:.5f})", flush=True)
-    return best, best_v
+def solve_lp_exact(lp: FlightLP, time_limit_s: float = 600.0, verbose: bool = False) -> float:
+    """SciPy's HiGHS on the whole LP (small LPs; tests): its optimal row duals certified by
+    certified_lower_bound, as a score. Raises RuntimeError when HiGHS does not reach optimality."""
+    from scipy.optimize import linprog
 
-
-def solve_lp_certified(lp: FlightLP, solver: str = "ipm", time_limit_s: float = 600.0, verbose: bool = True,
-                       presolve: bool = False, iteration_limit: int | None = None) -> dict[str, Any]:
-    """Solve the LP with HiGHS (highspy; solver "ipm", "hipo", "pdlp" or "simplex", no crossover) and
-    certify it: {"bound" (score, from certified_lower_bound of the returned row duals: valid whether or
-    not the solver converged), "primal_score" (the solver's objective, for information), "status", "gap"}."""
-    import highspy
-
+    res = linprog(lp.c, A_ub=lp.a_ub, b_ub=lp.b_ub, A_eq=lp.a_eq, b_eq=lp.b_eq, bounds=lp.bounds, method="highs",
+                  options={"time_limit": float(time_limit_s), "disp": bool(verbose)})
+    if res.status != 0:
+        raise RuntimeError(f"flight bound LP not solved: status {res.status} ({res.message})")
     a, lo, hi = stacked_rows(lp)
-    csc = a.tocsc()
-    model = highspy.HighsLp()
-    model.num_col_, model.num_row_ = a.shape[1], a.shape[0]
-    model.col_cost_ = lp.c
-    model.col_lower_, model.col_upper_ = lp.bounds[:, 0], lp.bounds[:, 1]
-    model.row_lower_, model.row_upper_ = lo, hi
-    model.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-    model.a_matrix_.start_, model.a_matrix_.index_, model.a_matrix_.value_ = csc.indptr, csc.indices, csc.data
-    h = highspy.Highs()
-    for name, value in (("output_flag", bool(verbose)), ("solver", solver), ("run_crossover", "off"),
-                        ("presolve", "on" if presolve else "off"), ("time_limit", float(time_limit_s)),
-                        ("threads", 1)):
-        h.setOptionValue(name, value)
-    if iteration_limit is not None:
-        h.setOptionValue("ipm_iteration_limit", int(iteration_limit))
-        h.setOptionValue("pdlp_iteration_limit", int(iteration_limit))
-    h.passModel(model)
-    h.run()
-    sol = h.getSolution()
-    status = h.modelStatusToString(h.getModelStatus())
-    y = np.array(sol.row_dual) if sol.dual_valid else np.zeros(a.shape[0])
-    lower = certified_lower_bound(lp.c, a, lo, hi, lp.bounds[:, 0], lp.bounds[:, 1], y)
-    primal = -float(h.getInfo().objective_function_value) * lp.scale if sol.value_valid else math.nan
-    bound = min(1.0, -lower * lp.scale)
-    x = np.array(sol.col_value) if sol.value_valid else None
-    return {"bound": bound, "primal_score": primal, "status": status, "gap": bound - primal, "solver": solver, "x": x,
-            "row_dual": y}
-
-
-def coverage_profile(lp: FlightLP, x: np.ndarray, num_zones: int) -> np.ndarray:
-    """[coarse times]: the LP point's covered fraction of the zones per slot at each tau_j
-    (sum over m of Y[j, m] / (n_j M)); 0 where tau_j stands for no slot."""
-    y = x[-len(lp.y_time):]
-    count = lp.bounds[-len(lp.y_time):, 1]
-    per = np.bincount(lp.y_time, weights=y, minlength=len(lp.times))
-    slots = np.zeros(len(lp.times))
-    slots[lp.y_time] = count
-    return np.where(slots > 0, per / np.maximum(slots, 1) / num_zones, 0.0)
+    y = np.concatenate([res.ineqlin.marginals, res.eqlin.marginals])
+    return min(1.0, -certified_lower_bound(lp.c, a, lo, hi, lp.bounds[:, 0], lp.bounds[:, 1], y) * lp.scale)
 
 
 # --------------------------------------------------------------------------- solve + cache
@@ -782,13 +698,14 @@ def default_block(config: UAVEnvConfig, coarse_slots: int) -> int:
     return 2 if far and config.grid_size % 2 == 0 else 1
 
 
-def bound_cache_key(config: UAVEnvConfig, coarse_slots: int, block: int | None = None) -> str:
+def bound_cache_key(config: UAVEnvConfig, coarse_slots: int, block: int | None = None, method: str = "lagrangian") -> str:
     """The hash of the fields in BOUND_FIELDS and the LP's options (block None: default_block)."""
     fields = {f: getattr(config, f) for f in BOUND_FIELDS}
     if config.floorplan.endswith((".yaml", ".yml")):  # a floor-plan file: its content matters, not its name
         fields["floorplan"] = Path(config.floorplan).read_text()
     block = default_block(config, coarse_slots) if block is None else block
-    options = {"coarse_slots": coarse_slots, **({"block": block} if block != 1 else {})}
+    options = {"coarse_slots": coarse_slots, **({"block": block} if block != 1 else {}),
+               **({"method": method} if method != "lagrangian" else {})}
     blob = json.dumps({"fields": fields, **options, "version": BOUND_VERSION}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
@@ -803,9 +720,9 @@ def shipped_bounds() -> dict[str, dict[str, Any]]:
 
 
 def solve_estimate_s(nonzeros: int) -> float:
-    """A rough CPU time of the solve: 0.43 s x (nonzeros / 1e5)^2.5, fitted to the shipped presets'
-    solves on one core (ec3: 0.38 M nonzeros, 11 s; paper: 1.2 M, 214 s)."""
-    return 0.43 * (nonzeros / 1e5) ** 2.5
+    """A rough time of the Lagrangian solve on one core: 1 s per 10,000 nonzeros (paper preset: 0.6 M
+    nonzeros at R_c = 1 zone width, 57 s; 1.2 M at 3, 115 s)."""
+    return nonzeros / 1e4
 
 
 def solve_announcement(sizes: dict[str, int], time_limit_s: float) -> str:
@@ -822,24 +739,27 @@ def solve_flight_bound(
     *,
     coarse_slots: int = 5,
     block: int | None = None,
+    method: str = "lagrangian",
     time_limit_s: float = 600.0,
     cache_dir: str | os.PathLike | None = DEFAULT_CACHE_DIR,
     verbose: bool = True,
 ) -> dict[str, Any]:
     """The flight-aware bound with its details: {"bound", "solve_time_s", "build_time_s", "cpu_time_s"
-    (build + solve, this process), "sizes", "status", "cached", "coarse_slots", "block"}. block None:
-    default_block. Cached in memory and (unless cache_dir is None) as JSON in
+    (build + solve, this process), "sizes", "status", "method", "cached", "coarse_slots", "block"}. block None:
+    default_block; method "lagrangian" (lagrangian_solve, any size) or "highs" (solve_lp_exact, small LPs). Cached in memory and (unless cache_dir is None) as JSON in
     cache_dir, keyed by the hash of the fields in BOUND_FIELDS and the options. A config that is neither
     shipped nor cached is solved (once: another process asking for it meanwhile waits for it); with
-    ``verbose`` a line says so first and HiGHS logs its progress."""
+    ``verbose`` a line says so first and a line per temperature of the Lagrangian follows."""
+    if method not in ("lagrangian", "highs"):
+        raise ValueError(f"method={method!r}: allowed values are 'lagrangian' or 'highs'")
     block = default_block(config, coarse_slots) if block is None else block
-    key = bound_cache_key(config, coarse_slots, block)
+    key = bound_cache_key(config, coarse_slots, block, method)
     if key in _MEMORY:
         return {**_MEMORY[key], "cached": True}
     if key in shipped_bounds():
         return {**shipped_bounds()[key], "cached": True}
     if cache_dir is None:
-        return _solve(config, coarse_slots, block, time_limit_s, verbose, key, None)
+        return _solve(config, coarse_slots, block, method, time_limit_s, verbose, key, None)
     path = Path(cache_dir) / f"{key}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     # processes that need the same bound (make -j2 figures, a figure beside evaluate.py) wait here
@@ -850,24 +770,28 @@ def solve_flight_bound(
             result = json.loads(path.read_text())
             _MEMORY[key] = result
             return {**result, "cached": True}
-        return _solve(config, coarse_slots, block, time_limit_s, verbose, key, path)
+        return _solve(config, coarse_slots, block, method, time_limit_s, verbose, key, path)
 
 
-def _solve(config: UAVEnvConfig, coarse_slots: int, block: int, time_limit_s: float, verbose: bool, key: str,
-           path: Path | None) -> dict[str, Any]:
-    """Build the LP of solve_flight_bound, solve it with HiGHS's interior point method (highspy, no
-    crossover, at most time_limit_s) and certify the value from the dual vector (solve_lp_certified:
-    a bound whether or not the solver converged); keep the result in memory and (path) as JSON."""
+def _solve(config: UAVEnvConfig, coarse_slots: int, block: int, method: str, time_limit_s: float, verbose: bool,
+           key: str, path: Path | None) -> dict[str, Any]:
+    """Build the LP of solve_flight_bound and bound it (method "lagrangian": lagrangian_solve, certified
+    by lagrangian_bound whatever the time limit left of it; "highs": solve_lp_exact); keep the result in
+    memory and (path) as JSON."""
     start, cpu = time.perf_counter(), time.process_time()
     lp = build_flight_lp(config, coarse_slots, block)
     built = time.perf_counter()
     if verbose:
         print(solve_announcement(lp.sizes, time_limit_s), flush=True)
-    res = solve_lp_certified(lp, "ipm", time_limit_s, verbose)
+    if method == "lagrangian":
+        value, _ = lagrangian_solve(lp, time_limit_s=time_limit_s, verbose=verbose)
+        status = "Lagrangian bound (flow rows exact), multipliers by L-BFGS-B on its smoothing"
+    else:
+        value = solve_lp_exact(lp, time_limit_s, verbose)
+        status = "HiGHS optimum, certified from its duals"
     solved = time.perf_counter()
-    result = {"bound": res["bound"], "primal_score": res["primal_score"], "build_time_s": built - start,
-              "solve_time_s": solved - built, "cpu_time_s": time.process_time() - cpu, "sizes": lp.sizes,
-              "status": f"HiGHS {res['solver']}: {res['status']}; certified from the dual vector",
+    result = {"bound": value, "build_time_s": built - start, "solve_time_s": solved - built,
+              "cpu_time_s": time.process_time() - cpu, "sizes": lp.sizes, "status": status, "method": method,
               "coarse_slots": coarse_slots, "block": block, "config": {f: getattr(config, f) for f in BOUND_FIELDS}}
     _MEMORY[key] = result
     if path is not None:
