@@ -5,6 +5,7 @@ the flight from the take-off corners, so it is no bound).
     python recipes/fig2a_coverage_vs_range.py                         # full fidelity (trains the DQN, navigator, DRL-EC3)
     python recipes/fig2a_coverage_vs_range.py seeds=3 quick=true hydra.run.dir=/tmp/fig2a
     python recipes/fig2a_coverage_vs_range.py "checkpoints={dqn: [a.pt, b.pt, c.pt], navigator: nav.pt, drl_ec3: ec3.pt}"
+    python recipes/fig2a_coverage_vs_range.py replot=docs/figures/fig2a_coverage_vs_range.csv   # redraw a run's CSV, today's bounds
 
 Writes fig2a_coverage_vs_range.{png,csv,json} into the run folder. CSV: one row per method and
 range: method, range_zones, range_m, coverage_mean, coverage_ci_low, coverage_ci_high, n,
@@ -24,12 +25,45 @@ from uav_torchrl.cli import run_or_exit
 NAME = "fig2a_coverage_vs_range"
 
 
+def csv_series(path: str, ranges: list[float]) -> tuple[list[tuple[str, list, list]], int]:
+    """The methods of a fig2a CSV (the flight-aware bound left out: it is recomputed), as plotted
+    series [(method, per range the per-seed coverage, per range [fairness_mean])], and the replicates."""
+    import csv
+    from pathlib import Path
+
+    if not Path(path).is_file():
+        raise ValueError(f"replot={path}: no such CSV file")
+    series: dict[str, tuple[list, list]] = {}
+    reps = 1
+    for row in csv.DictReader(Path(path).open()):
+        if row["method"] == "flight_bound" or float(row["range_zones"]) not in ranges:
+            continue
+        cov, fair = series.setdefault(row["method"], ([], []))
+        values = [float(v) for v in row["per_seed"].split(";") if v]
+        reps = max(reps, len(values))
+        cov.append(values)
+        fair.append([float(row["fairness_mean"])] if row["fairness_mean"] else [None])
+    for name, (cov, _) in series.items():
+        if len(cov) != len(ranges):
+            raise ValueError(f"replot={path}: {name} has {len(cov)} of the {len(ranges)} ranges_zones")
+    return [(name, cov, fair) for name, (cov, fair) in series.items()], reps
+
+
 def figure(cfg: DictConfig) -> None:
     start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
+    from uav_torchrl.baselines import coverage_upper_bound, solve_flight_bound
+
+    if cfg.get("replot"):  # the methods from a CSV, the bounds of today's code (shipped: instant)
+        base = F.base_env_config(cfg)
+        series, n_reps = csv_series(str(cfg.replot), [float(r) for r in cfg.ranges_zones])
+        flight = bounds_series(cfg, [base.replace(coverage_range_m=float(r) * base.zone_m) for r in cfg.ranges_zones],
+                               n_reps)
+        note = f"methods from {cfg.replot}; " + ("" if any(n == "drl_ec3" for n, _, _ in series)
+                                                 else "DRL-EC3 not in that run")
+        return draw(cfg, run_dir, start, reps, base, series + [("flight_bound", flight, [[None]] * len(flight))],
+                    n_reps, note, {})
     learned = F.learned_policies(cfg, env_cfg, reps)
     policies, base = learned.policies, learned.base
-
-    from uav_torchrl.baselines import coverage_upper_bound, solve_flight_bound
 
     zone = base.zone_m
     options = OmegaConf.to_container(cfg.baseline_options, resolve=True)
@@ -48,30 +82,46 @@ def figure(cfg: DictConfig) -> None:
         if cfg.upper_bound:
             opts = OmegaConf.to_container(cfg.upper_bound_options, resolve=True)
             bound.append([coverage_upper_bound(config, seed=rep["eval_seeds"][0], **opts)["coverage_score"] for rep in reps])
-    # the flight-aware bounds last (LPs of minutes each unless shipped or cached): every policy's
-    # numbers are in before the longest part starts
-    opts = {"cache_dir": f"{cfg.cache_dir}/flight_bound", **OmegaConf.to_container(cfg.flight_bound_options, resolve=True)}
-    for r, config in zip(cfg.ranges_zones, configs):
-        if cfg.flight_bound:  # one value per config (it holds for every seed), cached under cache_dir
-            try:  # the Lagrangian bound is certified at any time limit; only method=highs can stop short
-                value = solve_flight_bound(config, **opts)["bound"]
-                print(f"R_c={r:.2f} zones flight-aware upper bound={value:.3f}")
-            except RuntimeError as exc:
-                value = None
-                print(f"R_c={r:.2f} zones flight-aware upper bound: left out, {exc}")
-            flight.append([value] * len(reps))
-
-    # ---- CSV rows and plot
-    rows, summary = [], {}
-    plt = F.apply_style()
-    fig, ax = plt.subplots(figsize=(8.4, 4.2))
-    x = [float(r) for r in cfg.ranges_zones]
+    # the flight-aware bounds last (shipped for the paper preset's ranges; else a minute or two each):
+    # every policy's numbers are in before the longest part starts
+    flight = bounds_series(cfg, configs, len(reps)) if cfg.flight_bound else []
     series = [(p, [[v["coverage_score"] for v in vals] for vals in per_point[p]],
                [[v["fairness"] for v in vals] for vals in per_point[p]]) for p in policies]
     if bound:
         series.append(("upper_bound", bound, [[None] * len(b) for b in bound]))
     if flight:
         series.append(("flight_bound", flight, [[None] * len(b) for b in flight]))
+    note = "" if learned.drl_ec3 else f"DRL-EC3 {learned.drl_ec3_status}"
+    draw(cfg, run_dir, start, reps, base, series, len(reps), note, learned.record())
+
+
+def bounds_series(cfg: DictConfig, configs: list, n_reps: int) -> list[list[float | None]]:
+    """The flight-aware bound per range (one value for every replicate: it holds for every seed),
+    shipped or cached under cache_dir; None where method=highs stopped short."""
+    from uav_torchrl.baselines import solve_flight_bound
+
+    opts = {"cache_dir": f"{cfg.cache_dir}/flight_bound", **OmegaConf.to_container(cfg.flight_bound_options, resolve=True)}
+    out = []
+    for r, config in zip(cfg.ranges_zones, configs):
+        try:  # the Lagrangian bound is certified at any time limit; only method=highs can stop short
+            value = solve_flight_bound(config, **opts)["bound"]
+            print(f"R_c={r:.2f} zones flight-aware upper bound={value:.3f}")
+        except RuntimeError as exc:
+            value = None
+            print(f"R_c={r:.2f} zones flight-aware upper bound: left out, {exc}")
+        out.append([value] * n_reps)
+    return out
+
+
+def draw(cfg: DictConfig, run_dir: str, start: float, reps: list[dict], base, series: list, n_reps: int, note: str,
+         record: dict) -> None:
+    """Plot the series [(method, per range the per-seed coverage, per range the fairness)], write the
+    PNG, the CSV and the JSON; the legend and the note beside the axes, where they cover no data."""
+    zone = base.zone_m
+    rows, summary = [], {}
+    plt = F.apply_style()
+    fig, ax = plt.subplots(figsize=(8.4, 4.2))
+    x = [float(r) for r in cfg.ranges_zones]
     for name, cov, fair in series:
         stats = [F.band(c) for c in cov]
         style = F.series_style(name)
@@ -92,17 +142,15 @@ def figure(cfg: DictConfig) -> None:
     ax.set_xlabel(f"coverage range $R_c$ ({F.ZONE_UNIT}; 1 = {zone:.3f} m)")
     ax.set_ylabel("coverage score (mean over zones of $F_m/T$)")
     ax.set_ylim(bottom=0)
-    ax.set_title(f"Fig. 2(a): coverage vs range, K={base.num_uavs}, {F.band_note(len(reps))}")
-    # the legend (and any note) beside the axes, so that it covers no data
-    legend = ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), ncol=1, framealpha=0.9, borderaxespad=0.0)
-    if not learned.drl_ec3:
-        ax.annotate(f"DRL-EC3 {learned.drl_ec3_status}", xy=(1.02, 0.0), xycoords="axes fraction", ha="left",
-                    va="bottom", fontsize=7, wrap=True, annotation_clip=False)
-    legend.set_in_layout(True)
+    ax.set_title(f"Fig. 2(a): coverage vs range, K={base.num_uavs}, {F.band_note(n_reps)}")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), ncol=1, framealpha=0.9, borderaxespad=0.0)
+    if note:
+        ax.annotate(note, xy=(1.02, 0.0), xycoords="axes fraction", ha="left", va="bottom", fontsize=7,
+                    annotation_clip=False)
     paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start,
                             columns=["method", "range_zones", "range_m", "coverage_mean", "coverage_ci_low",
                                      "coverage_ci_high", "n", "fairness_mean", "per_seed"],
-                            env_config=base.to_dict(), **learned.record(), summary=summary)
+                            env_config=base.to_dict(), **record, summary=summary)
     print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
 
 

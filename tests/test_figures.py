@@ -163,15 +163,42 @@ def test_fig2a_draws_the_given_team_navigator_on_the_plain_env(tmp_path):
     assert row["method"] == "team" and num(row, "coverage_mean") == pytest.approx(expected, abs=1e-6)
 
 
-def test_fig2a_leaves_out_a_flight_bound_the_solver_did_not_finish(tmp_path):
-    """An LP stopped by its time limit is a gap in the bound's series (n = 0 in the CSV, null in
-    the JSON), not a lost figure: every policy's numbers are still written."""
+def test_fig2a_draws_a_certified_bound_even_when_its_solve_is_cut_short(tmp_path):
+    """A Lagrangian solve stopped by its time limit still returns a bound (the multipliers it has):
+    here the start, at most K c_max / M (32 UAVs, 13 zone centres per disk of 2 zone widths, 1,024
+    zones), and above the policy's episode."""
+    from uav_torchrl.baselines.flight_bound import max_zones_in_disk
+
     r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", tmp_path / "cache", "policies=[random]",
                    "ranges_zones=[2.0]", "upper_bound=false", "+flight_bound_options.time_limit_s=0.01")
     rows = {row["method"]: row for row in r["rows"]}
-    assert rows["flight_bound"]["n"] == "0" and math.isnan(num(rows["flight_bound"], "coverage_mean"))
-    assert int(rows["random"]["n"]) == 1 and 0.0 < num(rows["random"], "coverage_mean") < 1.0
-    assert r["summary"]["flight_bound"]["coverage_mean"] == [None]
+    assert max_zones_in_disk(2.0) == 13
+    assert int(rows["flight_bound"]["n"]) == 1
+    assert num(rows["random"], "coverage_mean") < num(rows["flight_bound"], "coverage_mean") <= 32 * 13 / 1024 + 1e-9
+
+
+def test_fig2a_replot_redraws_a_csv_with_the_bound_at_every_range(tmp_path):
+    """replot=CSV: the shipped figure's methods, as recorded (per-seed values unchanged), and the
+    shipped flight-aware bound at each of the 7 ranges, above every method; nothing is evaluated."""
+    shipped = ROOT / "docs" / "figures" / "fig2a_coverage_vs_range.csv"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "HYDRA_FULL_ERROR": "1"}
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "fig2a_coverage_vs_range.py"), f"replot={shipped}",
+                           f"hydra.run.dir={out}", f"cache_dir={tmp_path / 'cache'}"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    with open(out / "fig2a_coverage_vs_range.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    with open(shipped) as fh:
+        before = {(x["method"], x["range_zones"]): x["per_seed"] for x in csv.DictReader(fh) if x["method"] != "flight_bound"}
+    bound = {num(x, "range_zones"): num(x, "coverage_mean") for x in rows if x["method"] == "flight_bound"}
+    assert sorted(bound) == [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0] and not any(math.isnan(v) for v in bound.values())
+    for row in rows:
+        if row["method"] != "flight_bound":
+            assert row["per_seed"] == before[(row["method"], row["range_zones"])]
+            if row["method"] != "upper_bound":
+                assert num(row, "coverage_mean") <= bound[num(row, "range_zones")], row
+    assert not (tmp_path / "cache").exists()  # every bound was shipped: nothing solved
 
 
 def test_selected_policy_is_the_kept_best_when_the_run_kept_one(tmp_path):

@@ -344,3 +344,33 @@ def test_lagrangian_bound_is_above_the_true_optimum_and_near_the_exact_lp(optima
         assert lagrangian_bound(lp, disk) <= cfg.num_uavs * max_zones_in_disk(cfg.coverage_range_m / cfg.zone_m) / cfg.num_zones + 1e-9
         for scale in (0.01, 0.3, 3.0):
             assert lagrangian_bound(lp, v + rng.normal(0, scale, v.shape)) >= exact - 1e-9
+
+
+def test_shipped_paper_bounds_cover_every_range_and_every_measured_episode():
+    """The paper preset's bound is shipped at each of fig2a's 7 ranges, rises with the range, stays
+    below K c_max / M (what K disks could cover in every slot) and above every episode of every method
+    that the shipped Fig. 2(a) CSV records (real episodes of the env, per seed)."""
+    import csv
+
+    from uav_torchrl.baselines.flight_bound import bound_cache_key, shipped_bounds
+
+    paper = _preset("paper")
+    ranges = [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
+    bounds = []
+    for r in ranges:
+        key = bound_cache_key(paper.replace(coverage_range_m=r * paper.zone_m), 5)
+        assert key in shipped_bounds(), f"R_c = {r} zone widths not shipped"
+        bounds.append(shipped_bounds()[key]["bound"])
+        assert bounds[-1] <= paper.num_uavs * max_zones_in_disk(r) / paper.num_zones + 1e-9
+    assert all(a < b for a, b in zip(bounds, bounds[1:]))
+    rows = list(csv.DictReader((Path(__file__).resolve().parents[1] / "docs" / "figures"
+                                / "fig2a_coverage_vs_range.csv").open()))
+    episodes = 0
+    for row in rows:
+        if row["method"] in ("flight_bound", "upper_bound"):
+            continue
+        bound = bounds[ranges.index(float(row["range_zones"]))]
+        for value in row["per_seed"].split(";"):
+            assert float(value) <= bound, (row["method"], row["range_zones"], value, bound)
+            episodes += 1
+    assert episodes >= 7 * 9 * 3  # 9 methods x 7 ranges x 3 replicates

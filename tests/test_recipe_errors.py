@@ -91,10 +91,13 @@ def _cases():
     cases.append(("ddpg_compare", ["{NOWHERE}"], ["{NOWHERE}", "does not exist"], "missing_checkpoint"))
     cases.append(("ddpg_compare", ["{NOWHERE}", "seeds=0"], ["seeds=0", ">= 1"], "seeds_zero"))
     cases.append(("ship_flight_bounds", ["presets=[nosuch]"], ["presets=[nosuch]", "'nosuch'", "allowed"], "unknown_preset"))
+    cases.append(("ship_flight_bounds", ["ranges=[0]"], ["ranges=[0]", "> 0"], "range_zero"))
+    cases.append(("bound_gap", ["cells=0"], ["cells=0", "> 0"], "cells_zero"))
+    cases.append(("bound_gap", ["range=3"], ["range=3", "unknown argument", "range_zones="], "unknown_key"))
     return [pytest.param(recipe, args, words, id=f"{recipe}-{name}") for recipe, args, words, name in cases]
 
 
-ARGPARSE = {"summarize_runs", "planner_agreement", "ship_flight_bounds", "ddpg_compare"}  # main(argv)
+ARGPARSE = {"summarize_runs", "planner_agreement", "ship_flight_bounds", "ddpg_compare", "bound_gap"}  # main(argv)
 _MODULES: dict[str, object] = {}
 
 

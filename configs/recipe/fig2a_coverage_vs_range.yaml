@@ -13,6 +13,7 @@ episodes_per_seed: 2     # greedy evaluation episodes per replicate and point
 train_seed_offset: 0
 eval_seed_offset: 300000
 quick: false
+replot: null             # a fig2a CSV: redraw its methods with today's flight-aware bound, evaluating nothing
 num_threads: 1           # torch.set_num_threads (1 is fastest on the shared 2-core machine)
 cache_dir: outputs/figures/cache   # trained checkpoints, keyed by the hash of their training config
 

@@ -565,7 +565,7 @@ def lagrangian_bound(lp: FlightLP, v: np.ndarray, arcs: list | None = None) -> f
     """The flight LP's Lagrangian bound (a score) for multipliers v [rows_ub] of its inequality rows,
     with the flow rows kept exact. Valid for ANY v (negative entries count as 0).
 
-    For every feasible x: sum Y <= sum Y + v (b_ub - A_ub x) (b_ub = 0, v >= 0) = sum over the
+    For every feasible x: sum Y <= sum Y + v (b_ub - A_ub x) (v >= 0) = v b_ub + the sum over the
     variables of their weight d = (1 on Y) - A_ub^T v times x. Its maximum over the Y box is the sum of
     the positive weights times the Y upper ends; over the flow polytope (K_g units from the start
     zones through the time-expanded graph, a network matrix: its vertices are integral paths) it is
@@ -580,7 +580,7 @@ def lagrangian_bound(lp: FlightLP, v: np.ndarray, arcs: list | None = None) -> f
     y0 = len(lp.c) - len(lp.y_time)
     weight = -(lp.a_ub.T @ v)
     gain = 1.0 + weight[y0:]
-    total = math.fsum(np.maximum(gain, 0.0) * lp.bounds[y0:, 1])
+    total = math.fsum(np.maximum(gain, 0.0) * lp.bounds[y0:, 1]) + math.fsum(v * lp.b_ub)
     best = weight[:n_nodes].copy()  # heaviest path weight from each node to the last coarse time
     for src, dst, starts, nodes in reversed(arcs):
         if len(src):
@@ -603,7 +603,7 @@ def _smoothed_lagrangian(lp: FlightLP, v: np.ndarray, mu: float, arcs: list, pri
     weight = -(lp.a_ub.T @ v)
     gain = (1.0 + weight[y0:]) / mu
     y_up = lp.bounds[y0:, 1]
-    value = float((mu * y_up * np.logaddexp(0.0, gain)).sum())
+    value = float((mu * y_up * np.logaddexp(0.0, gain)).sum()) + float(v @ lp.b_ub)
     x = np.zeros(len(lp.c))
     x[y0:] = y_up * expit(gain)
     w = weight[:n_nodes] / mu
@@ -623,7 +623,8 @@ def _smoothed_lagrangian(lp: FlightLP, v: np.ndarray, mu: float, arcs: list, pri
         if len(src):
             prob += np.bincount(dst, weights=prob[src] * np.exp(beta[dst] - beta[src] + w[src]), minlength=n_nodes)
     x[:n_nodes] = prob
-    return (value, -(lp.a_ub @ x), x) if primal else (value, -(lp.a_ub @ x))
+    grad = lp.b_ub - lp.a_ub @ x
+    return (value, grad, x) if primal else (value, grad)
 
 
 TEMPERATURES = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003)
@@ -667,6 +668,62 @@ def lagrangian_solve(lp: FlightLP, v: np.ndarray | None = None, temperatures=TEM
             print(f"flight-aware bound: temperature {mu:g}: {value:.5f} (least {best:.5f}, "
                   f"{time.perf_counter() - start:.0f} s)", flush=True)
     return best, best_v
+
+
+def lp_coverage_profile(lp: FlightLP, v: np.ndarray, num_zones: int, mu: float = 0.003) -> tuple[np.ndarray, float]:
+    """Where the LP's score comes from: the covered fraction per slot at each coarse time [times] of the
+    soft maximiser of the smoothed Lagrangian at multipliers v and temperature mu (near an LP optimum
+    when v is near optimal), and that point's score. A diagnostic, not a bound."""
+    _, _, x = _smoothed_lagrangian(lp, np.maximum(v, 0.0), mu, _arcs_by_time(lp), primal=True)
+    y0 = len(lp.c) - len(lp.y_time)
+    per = np.bincount(lp.y_time, weights=x[y0:], minlength=len(lp.times))
+    slots = np.zeros(len(lp.times))
+    slots[lp.y_time] = lp.bounds[y0:, 1]
+    return np.where(slots > 0, per / np.maximum(slots, 1.0) / num_zones, 0.0), float(x[y0:].sum() * lp.scale)
+
+
+def static_cover_bound(config: UAVEnvConfig, cells_per_zone: int = 4, time_limit_s: float = 300.0,
+                       verbose: bool = False) -> dict[str, float]:
+    """An upper bound on the zones K UAVs can cover in ONE slot, anywhere in the hall (links dropped):
+    the maximum-coverage MILP over cells of zone_m / cells_per_zone, a UAV count x_Q per cell Q, zone m
+    coverable from Q when some point of Q is within R_c of its centre and the zone-level visibility
+    table says visible or may be (generous_cover at 0), at most min(c_max, |set|) zones per UAV.
+    Every real placement is a feasible point (each UAV in a cell of its own zone), so HiGHS's proven
+    dual bound is a bound on every slot's covered fraction. -> {"bound", "best", "time_s"} (fractions)."""
+    import scipy.sparse as sp
+    from scipy.optimize import Bounds, LinearConstraint, milp
+
+    c = config
+    g, m, sub = c.grid_size, c.num_zones, int(cells_per_zone)
+    base = generous_cover(c, 0.0).numpy()
+    centres = zone_centres_m(c.area_m, g).double().numpy()
+    n = g * sub
+    row, col = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    lo = np.stack([col.ravel(), row.ravel()], -1) * (c.zone_m / sub)
+    gap = np.maximum(0.0, np.maximum(lo[:, None, :] - centres[None], centres[None] - lo[:, None, :] - c.zone_m / sub))
+    zone = (row.ravel() // sub) * g + col.ravel() // sub
+    cover = ((gap * gap).sum(-1) <= c.coverage_range_m ** 2 * (1 + 1e-9)) & base[zone]  # [cells, M]
+    cap = np.minimum(cover.sum(1), max_zones_in_disk(c.coverage_range_m / c.zone_m)).astype(float)
+    q = len(zone)
+    ci, mi = np.nonzero(cover)
+    a = sp.vstack([
+        sp.csr_matrix((np.r_[-np.ones(len(ci)), np.ones(m)], (np.r_[mi, np.arange(m)], np.r_[ci, q + np.arange(m)])),
+                      shape=(m, q + m)),  # y_m <= UAVs that can cover m
+        sp.csr_matrix((np.r_[-cap, np.ones(m)], (np.zeros(q + m, dtype=int), np.arange(q + m))), shape=(1, q + m)),
+        sp.csr_matrix((np.ones(q), (np.zeros(q, dtype=int), np.arange(q))), shape=(1, q + m)),  # K UAVs
+    ]).tocsr()
+    lo_r = np.r_[np.full(m + 1, -np.inf), c.num_uavs]
+    hi_r = np.r_[np.zeros(m + 1), c.num_uavs]
+    start = time.perf_counter()
+    res = milp(np.r_[np.zeros(q), -np.ones(m)] / m, constraints=LinearConstraint(a, lo_r, hi_r),
+               integrality=np.r_[np.ones(q), np.zeros(m)],
+               bounds=Bounds(np.zeros(q + m), np.r_[np.full(q, float(c.num_uavs)), np.ones(m)]),
+               options={"time_limit": float(time_limit_s), "disp": bool(verbose)})
+    dual = getattr(res, "mip_dual_bound", None)
+    if dual is None or not np.isfinite(dual):
+        raise RuntimeError(f"static_cover_bound: no dual bound from HiGHS ({res.message})")
+    return {"bound": min(1.0, -float(dual) * (1 + 1e-6) + 1e-9), "best": -float(res.fun) if res.x is not None else 0.0,
+            "time_s": time.perf_counter() - start}
 
 
 def solve_lp_exact(lp: FlightLP, time_limit_s: float = 600.0, verbose: bool = False) -> float:
