@@ -54,14 +54,22 @@ def figure(cfg: DictConfig) -> None:
     from uav_torchrl.baselines import coverage_upper_bound, solve_flight_bound
 
     if cfg.get("replot"):  # the methods from a CSV, the bounds of today's code (shipped: instant)
-        base = F.base_env_config(cfg)
+        from uav_torchrl.envs import UAVEnvConfig
+
+        base = UAVEnvConfig.paper(**{k: v for k, v in env_cfg.items() if v is not None})
         series, n_reps = csv_series(str(cfg.replot), [float(r) for r in cfg.ranges_zones])
         flight = bounds_series(cfg, [base.replace(coverage_range_m=float(r) * base.zone_m) for r in cfg.ranges_zones],
                                n_reps)
         note = f"methods from {cfg.replot}; " + ("" if any(n == "drl_ec3" for n, _, _ in series)
                                                  else "DRL-EC3 not in that run")
+        import json
+        from pathlib import Path
+
+        source = Path(str(cfg.replot)).with_suffix(".json")  # the redrawn run's own report, kept whole
+        record = {"replot_of": {"csv": str(cfg.replot),
+                                "report": json.loads(source.read_text()) if source.is_file() else None}}
         return draw(cfg, run_dir, start, reps, base, series + [("flight_bound", flight, [[None]] * len(flight))],
-                    n_reps, note, {})
+                    n_reps, note, record)
     learned = F.learned_policies(cfg, env_cfg, reps)
     policies, base = learned.policies, learned.base
 
