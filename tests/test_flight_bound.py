@@ -374,3 +374,25 @@ def test_shipped_paper_bounds_cover_every_range_and_every_measured_episode():
             assert float(value) <= bound, (row["method"], row["range_zones"], value, bound)
             episodes += 1
     assert episodes >= 7 * 9 * 3  # 9 methods x 7 ranges x 3 replicates
+
+
+def test_slice_cuts_keep_the_bound_above_the_true_optimum(optima):
+    """recipes/bound_gap.py's per-coarse-time cover cuts (a measured direction, docs/evaluation.md):
+    with them the bound is no larger than without, and still above the brute-force optimum."""
+    import importlib.util
+
+    from uav_torchrl.baselines.flight_bound import lagrangian_solve
+
+    spec = importlib.util.spec_from_file_location("bound_gap", Path(__file__).resolve().parents[1] / "recipes" / "bound_gap.py")
+    gap = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gap)
+    for case in CASES:
+        cfg, _, opt = optima[case]
+        lp = build_flight_lp(cfg, 5)
+        plain = flight_upper_bound(cfg, coarse_slots=5, method="highs", cache_dir=None)
+        cut, caps = gap.with_slice_cuts(lp, cfg, 2)
+        assert ((0 <= caps) & (caps <= 1 + 1e-9)).all()
+        start = np.zeros(cut.a_ub.shape[0])
+        start[lp.flow["disk_rows"]] = 1.0
+        tighter, _ = lagrangian_solve(cut, start, time_limit_s=60.0)
+        assert opt <= tighter + 1e-9 and tighter <= plain + 2e-3
