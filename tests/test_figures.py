@@ -165,16 +165,16 @@ def test_fig2a_draws_the_given_team_navigator_on_the_plain_env(tmp_path):
 
 def test_fig2a_draws_a_certified_bound_even_when_its_solve_is_cut_short(tmp_path):
     """A Lagrangian solve stopped by its time limit still returns a bound (the multipliers it has):
-    here the start, at most K c_max / M (32 UAVs, 13 zone centres per disk of 2 zone widths, 1,024
+    here the start, at most K c_max / M (32 UAVs, 14 zone centres per disk of 2 zone widths, 1,024
     zones), and above the policy's episode."""
     from uav_torchrl.baselines.flight_bound import max_zones_in_disk
 
     r = run_recipe("fig2a_coverage_vs_range", tmp_path / "out", tmp_path / "cache", "policies=[random]",
                    "ranges_zones=[2.0]", "upper_bound=false", "+flight_bound_options.time_limit_s=0.01")
     rows = {row["method"]: row for row in r["rows"]}
-    assert max_zones_in_disk(2.0) == 13
+    assert max_zones_in_disk(2.0) == 14
     assert int(rows["flight_bound"]["n"]) == 1
-    assert num(rows["random"], "coverage_mean") < num(rows["flight_bound"], "coverage_mean") <= 32 * 13 / 1024 + 1e-9
+    assert num(rows["random"], "coverage_mean") < num(rows["flight_bound"], "coverage_mean") <= 32 * 14 / 1024 + 1e-9
 
 
 def test_fig2a_replot_redraws_a_csv_with_the_bound_at_every_range(tmp_path):
