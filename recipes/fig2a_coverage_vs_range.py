@@ -1,6 +1,7 @@
 """Paper Fig. 2(a): coverage score vs coverage range, every method, with the flight-aware upper bound
-(the LP of baselines/flight_bound.py, cached per config) and the static greedy placement (which ignores
-the flight from the take-off corners, so it is no bound).
+(the certified Lagrangian value of the LP of baselines/flight_bound.py: shipped for the paper preset's
+7 ranges, else solved and cached per config) and the static greedy placement (which ignores the
+flight from the take-off corners, so it is no bound).
 
     python recipes/fig2a_coverage_vs_range.py                         # full fidelity (trains the DQN, navigator, DRL-EC3)
     python recipes/fig2a_coverage_vs_range.py seeds=3 quick=true hydra.run.dir=/tmp/fig2a
