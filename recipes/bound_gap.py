@@ -73,6 +73,19 @@ def slice_cover_lp(config, cells: int, limit_m: float) -> float:
                                      np.r_[np.zeros(m + 1), b_eq], bounds[:, 0], bounds[:, 1], duals)
 
 
+def greedy_link_free(config) -> float:
+    """The covered fraction of a real placement of K UAVs, links dropped: greedy maximum coverage over
+    the half-zone points (zone centres, corners, edge midpoints; the env's own coverage rule)."""
+    from uav_torchrl.baselines import zone_graph
+    from uav_torchrl.baselines.milp import candidate_points
+
+    _, cover, _ = candidate_points(zone_graph(config), config, "half", 1)
+    covered = torch.zeros(config.num_zones, dtype=torch.bool)
+    for _ in range(config.num_uavs):
+        covered |= cover[int((cover & ~covered).sum(1).argmax())]
+    return float(covered.float().mean())
+
+
 def with_slice_cuts(lp, config, cells: int):
     """The FlightLP with one row per coarse time j: sum_m Y[j, m] <= n_j U_j (slice_cover_lp at the
     flight of tau_j plus the slots it stands for), and the caps U_j / M [times]."""
@@ -130,8 +143,10 @@ def main(argv: list[str]) -> None:
         print(f"team navigator, seed {seed}: coverage score {float(out['coverage_score'][0]):.4f}", flush=True)
     team = np.mean(curves, 0)
     static = static_cover_bound(config, int(opts["cells"]), opts["time_limit_s"])
+    static["greedy_link_free"] = greedy_link_free(config)  # a placement that reaches this exists
     print(f"bound {bound:.4f} (soft LP point {soft:.4f}); static cover bound {static['bound']:.4f} "
-          f"(best placement found {static['best']:.4f}, {static['time_s']:.0f} s)")
+          f"(best placement found {static['best']:.4f}, {static['time_s']:.0f} s); a real placement, links "
+          f"dropped, covers {static['greedy_link_free']:.4f} (greedy over half-zone points)")
     print("| slots | LP covered fraction | team navigator |\n|---|---|---|")
     for lo in range(0, config.episode_steps, 20):
         sel = [j for j, t in enumerate(lp.times) if lo < t <= lo + 20]
