@@ -52,7 +52,7 @@ def csv_series(path: str, ranges: list[float]) -> tuple[list[tuple[str, list, li
 
 def figure(cfg: DictConfig) -> None:
     start, run_dir, cfg, reps, env_cfg = F.setup(cfg)
-    from uav_torchrl.baselines import coverage_upper_bound, solve_flight_bound
+    from uav_torchrl.baselines import coverage_upper_bound
 
     if cfg.get("replot"):  # the methods from a CSV, the bounds of today's code (shipped: instant)
         from uav_torchrl.envs import UAVEnvConfig

@@ -866,8 +866,10 @@ def flight_upper_bound(config: UAVEnvConfig, **options: Any) -> float:
     to the nearest tau_j; Y[j, m] (slots of zone m covered among those of tau_j) is at most their
     number n_j, at most n_j times the UAV mass at tau_j that can cover m within the generous sets
     (expanded by the flight between t and tau_j), and sum_m Y[j, m] <= n_j * sum_z cap(z) mass(z).
-    Objective: sum Y / (T M). Options: coarse_slots (5), block (default_block: masses on block x block
-    squares of zones, build_flight_lp), time_limit_s (600; the value is certified from the dual vector
-    whether or not the solver converged by then), cache_dir, verbose.
+    Objective: sum Y / (T M). The value returned is the LP's Lagrangian bound (lagrangian_bound) at
+    the multipliers lagrangian_solve finds: at least the LP optimum whatever they are, so a solve cut
+    short by time_limit_s is still a bound. Options: coarse_slots (5), block (default_block: masses on
+    block x block squares of zones, build_flight_lp), method ("lagrangian"; "highs": SciPy's exact
+    solve, small LPs), time_limit_s (600), cache_dir, verbose.
     """
     return float(solve_flight_bound(config, **options)["bound"])
