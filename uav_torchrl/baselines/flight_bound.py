@@ -579,6 +579,8 @@ def lagrangian_bound(lp: FlightLP, v: np.ndarray, arcs: list | None = None) -> f
     n_nodes = len(f["node_group"])
     y0 = len(lp.c) - len(lp.y_time)
     weight = -(lp.a_ub.T @ v)
+    if np.any(weight[n_nodes:y0] != 0.0):  # the dynamic programme gives the arcs no weight of their own
+        raise ValueError("lagrangian_bound: the inequality rows must not involve the arc variables")
     gain = 1.0 + weight[y0:]
     total = math.fsum(np.maximum(gain, 0.0) * lp.bounds[y0:, 1]) + math.fsum(v * lp.b_ub)
     best = weight[:n_nodes].copy()  # heaviest path weight from each node to the last coarse time
