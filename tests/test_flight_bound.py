@@ -119,11 +119,12 @@ def test_bound_is_above_the_true_optimum(optima, case, coarse_slots):
 @pytest.mark.parametrize("case", CASES)
 def test_block_bound_is_a_looser_bound(optima, case):
     """Masses on block x block squares of zones (block 2, 3 on the 6 x 6 halls): still above the true
-    optimum, and at least the zone LP's optimum (a relaxation of it)."""
+    optimum, and at least the zone LP's optimum (a relaxation of it; both LPs solved exactly)."""
     cfg, _, opt = optima[case]
-    exact = flight_upper_bound(cfg, coarse_slots=3, block=1, cache_dir=None)
+    exact = flight_upper_bound(cfg, coarse_slots=3, block=1, method="highs", cache_dir=None)
     for block in (2, 3):
-        assert opt <= exact + 1e-9 <= flight_upper_bound(cfg, coarse_slots=3, block=block, cache_dir=None) + 2e-9
+        looser = flight_upper_bound(cfg, coarse_slots=3, block=block, method="highs", cache_dir=None)
+        assert opt <= exact + 1e-9 <= looser + 2e-9
 
 
 def test_block_nodes_by_hand():
@@ -213,8 +214,8 @@ def test_distance_lower_bound_holds_along_real_flights():
 
 
 def test_bound_is_cached_and_a_solve_says_so_first(tmp_path, optima, capfd):
-    """A solve prints one line first (its size, an estimate, the option that skips it), then HiGHS's
-    log; the cached second call prints nothing."""
+    """A solve prints one line first (its size, an estimate, the option that skips it), then a line per
+    temperature of the Lagrangian; the cached second call prints nothing."""
     cfg = optima[("open", 2, 5)][0]
     first = solve_flight_bound(cfg, coarse_slots=2, cache_dir=tmp_path)
     said = capfd.readouterr().out.splitlines()
@@ -223,7 +224,7 @@ def test_bound_is_cached_and_a_solve_says_so_first(tmp_path, optima, capfd):
     assert len(list(tmp_path.glob("*.json"))) == 1
     assert said[0].startswith("flight-aware bound: solving an LP of ") and "flight_bound=false skips it" in said[0]
     assert f"{first['sizes']['variables']:,} variables" in said[0]
-    assert any("HiGHS" in line for line in said[1:])  # the solver's progress log
+    assert any("temperature" in line for line in said[1:])  # the solver's progress
     assert capfd.readouterr().out == ""
 
 
@@ -285,3 +286,113 @@ def test_every_preset_bound_is_shipped(preset, tmp_path):
     assert 0 < result["bound"] <= 1 and not list(tmp_path.iterdir())
     changed = config.replace(coverage_range_m=config.coverage_range_m + 1.0)
     assert bound_cache_key(changed, 5) not in shipped and bound_cache_key(config, 4) not in shipped
+
+
+def _tiny_lp():
+    """min -x1 - x2 s.t. x1 + 2 x2 <= 4, 3 x1 + x2 <= 6, x1 - x2 = 0.4, 0 <= x <= 10. By hand: x1 = 1.6,
+    x2 = 1.2 (the two inequalities meet there and x1 - x2 = 0.4 holds), optimum -2.8."""
+    import scipy.sparse as sp
+
+    a = sp.csr_matrix(np.array([[1.0, 2.0], [3.0, 1.0], [1.0, -1.0]]))
+    lo, hi = np.array([-np.inf, -np.inf, 0.4]), np.array([4.0, 6.0, 0.4])
+    return np.array([-1.0, -1.0]), a, lo, hi, np.zeros(2), np.full(2, 10.0)
+
+
+def test_certified_bound_of_the_exact_dual_is_the_optimum():
+    """At the optimum the rows 1 and 2 are tight; one dual: y = (-0.4, -0.2, 0) solves -1 = y1 + 3 y2,
+    -1 = 2 y1 + y2, and its dual objective 4 y1 + 6 y2 = -2.8 is the optimum."""
+    from uav_torchrl.baselines.flight_bound import certified_lower_bound
+
+    c, a, lo, hi, cl, cu = _tiny_lp()
+    assert certified_lower_bound(c, a, lo, hi, cl, cu, np.array([-0.4, -0.2, 0.0])) == pytest.approx(-2.8, abs=1e-8)
+    assert certified_lower_bound(c, a, lo, hi, cl, cu, np.array([-0.4, -0.2, 0.0])) <= -2.8
+
+
+def test_certified_bound_of_any_dual_is_below_the_optimum():
+    """Perturbed, wrong-signed, zero or huge duals: the value is a lower bound on the minimum (-2.8)
+    every time, and strictly below it away from an optimal dual."""
+    from uav_torchrl.baselines.flight_bound import certified_lower_bound
+
+    c, a, lo, hi, cl, cu = _tiny_lp()
+    rng = np.random.default_rng(0)
+    values = [certified_lower_bound(c, a, lo, hi, cl, cu, np.array([-0.4, -0.2, 0.0]) + rng.normal(0, s, 3))
+              for s in (1e-3, 0.1, 1.0, 100.0) for _ in range(50)]
+    values += [certified_lower_bound(c, a, lo, hi, cl, cu, y) for y in (np.zeros(3), np.array([5.0, 5.0, 5.0]))]
+    assert max(values) <= -2.8 + 1e-12
+    assert certified_lower_bound(c, a, lo, hi, cl, cu, np.zeros(3)) == pytest.approx(-20.0)  # boxes only
+    assert min(values) < -2.9
+
+
+def test_lagrangian_bound_is_above_the_true_optimum_and_near_the_exact_lp(optima):
+    """The Lagrangian bound: with no multipliers it is the trivial bound (every coverable zone in every
+    slot), from the one-disk start it is at most K c_max / M, after lagrangian_solve within 2e-3 of
+    SciPy's exact LP optimum and, like it, above the brute-force optimum; random multipliers give
+    values above the LP optimum too (weak duality)."""
+    from uav_torchrl.baselines.flight_bound import lagrangian_bound, lagrangian_solve, solve_lp_exact
+
+    rng = np.random.default_rng(0)
+    for case in CASES:
+        cfg, _, opt = optima[case]
+        lp = build_flight_lp(cfg, 3)
+        exact = solve_lp_exact(lp)
+        got, v = lagrangian_solve(lp, time_limit_s=60.0)
+        assert opt <= exact + 1e-9 <= got + 2e-9 and got <= exact + 2e-3
+        trivial = float(lp.bounds[len(lp.c) - len(lp.y_time):, 1].sum()) * lp.scale
+        assert lagrangian_bound(lp, np.zeros_like(v)) == pytest.approx(min(1.0, trivial))
+        disk = np.zeros_like(v)
+        disk[lp.flow["disk_rows"]] = 1.0
+        assert lagrangian_bound(lp, disk) <= cfg.num_uavs * max_zones_in_disk(cfg.coverage_range_m / cfg.zone_m) / cfg.num_zones + 1e-9
+        for scale in (0.01, 0.3, 3.0):
+            assert lagrangian_bound(lp, v + rng.normal(0, scale, v.shape)) >= exact - 1e-9
+
+
+def test_shipped_paper_bounds_cover_every_range_and_every_measured_episode():
+    """The paper preset's bound is shipped at each of fig2a's 7 ranges, rises with the range, stays
+    below K c_max / M (what K disks could cover in every slot) and above every episode of every method
+    that the shipped Fig. 2(a) CSV records (real episodes of the env, per seed)."""
+    import csv
+
+    from uav_torchrl.baselines.flight_bound import bound_cache_key, shipped_bounds
+
+    paper = _preset("paper")
+    ranges = [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0]
+    bounds = []
+    for r in ranges:
+        key = bound_cache_key(paper.replace(coverage_range_m=r * paper.zone_m), 5)
+        assert key in shipped_bounds(), f"R_c = {r} zone widths not shipped"
+        bounds.append(shipped_bounds()[key]["bound"])
+        assert bounds[-1] <= paper.num_uavs * max_zones_in_disk(r) / paper.num_zones + 1e-9
+    assert all(a < b for a, b in zip(bounds, bounds[1:]))
+    rows = list(csv.DictReader((Path(__file__).resolve().parents[1] / "docs" / "figures"
+                                / "fig2a_coverage_vs_range.csv").open()))
+    episodes = 0
+    for row in rows:
+        if row["method"] in ("flight_bound", "upper_bound"):
+            continue
+        bound = bounds[ranges.index(float(row["range_zones"]))]
+        for value in row["per_seed"].split(";"):
+            assert float(value) <= bound, (row["method"], row["range_zones"], value, bound)
+            episodes += 1
+    assert episodes >= 7 * 9 * 3  # 9 methods x 7 ranges x 3 replicates
+
+
+def test_slice_cuts_keep_the_bound_above_the_true_optimum(optima):
+    """recipes/bound_gap.py's per-coarse-time cover cuts (a measured direction, docs/evaluation.md):
+    with them the bound is no larger than without, and still above the brute-force optimum."""
+    import importlib.util
+
+    from uav_torchrl.baselines.flight_bound import lagrangian_solve
+
+    spec = importlib.util.spec_from_file_location("bound_gap", Path(__file__).resolve().parents[1] / "recipes" / "bound_gap.py")
+    gap = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gap)
+    for case in CASES:
+        cfg, _, opt = optima[case]
+        lp = build_flight_lp(cfg, 5)
+        plain = flight_upper_bound(cfg, coarse_slots=5, method="highs", cache_dir=None)
+        cut, caps = gap.with_slice_cuts(lp, cfg, 2)
+        assert ((0 <= caps) & (caps <= 1 + 1e-9)).all()
+        start = np.zeros(cut.a_ub.shape[0])
+        start[lp.flow["disk_rows"]] = 1.0
+        tighter, _ = lagrangian_solve(cut, start, time_limit_s=60.0)
+        assert opt <= tighter + 1e-9 and tighter <= plain + 2e-3

@@ -12,7 +12,11 @@ bounds the coverage score of every policy (the SINR condition is dropped: a rela
 - ``max_zones_in_disk``: the most zone centres one closed disk of radius R_c can hold;
 - ``build_flight_lp``: UAV flows between zones at coarse times tau_j (every ``coarse_slots`` slots),
   coverage variables per coarse time and zone;
-- ``flight_upper_bound(config)``: the optimum, solved with SciPy's HiGHS, cached per config.
+- ``lagrangian_bound``: the LP's Lagrangian value for ANY multipliers of its coverage rows, the flow rows
+  kept exact (a heaviest-path dynamic programme per take-off group): a certified bound whether or not
+  the multipliers are optimal; ``lagrangian_solve`` chooses them (L-BFGS-B on a log-sum-exp smoothing);
+- ``certified_lower_bound``: weak duality with the primal boxes for any LP and any dual vector;
+- ``flight_upper_bound(config)``: the least Lagrangian bound found, cached per config.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from uav_torchrl.envs import UAVEnvConfig
 from uav_torchrl.jsonio import dump_json
 from uav_torchrl.world import coverage_table, load_floorplan, zone_centres_m
 
-BOUND_VERSION = 1  # bump when the LP changes: cached values of older versions are ignored
+BOUND_VERSION = 2  # bump when the LP changes: cached values of older versions are ignored
 DEFAULT_CACHE_DIR = os.environ.get("UAV_TORCHRL_CACHE", "outputs/cache/flight_bound")
 SHIPPED_PATH = Path(__file__).with_name("flight_bounds.json")
 """The bounds of the built-in env presets (configs/env/*.yaml), keyed by cache key: written by
@@ -282,6 +286,10 @@ class FlightLP:
     scale: float  # score = -(c @ x) * scale
     sizes: dict[str, int]
     times: list[int]
+    y_time: np.ndarray | None = None  # [coverage vars]: the coarse time index j of each Y[j, m]
+    flow: dict[str, Any] | None = None  # the flow network: node_group, node_time [nodes], arc_from, arc_to
+    # [arcs] (node variable indices), group_k [groups], start_nodes (per group), disk_rows (the one-disk
+    # row of each coarse time, indices into a_ub); nodes are variables 0..nodes-1
 
 
 def start_groups(config: UAVEnvConfig) -> list[tuple[list[int], int]]:
@@ -428,7 +436,7 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5, block: int = 1)
     n_ub = 0
     y_start = n_nodes + n_arcs
     next_var = y_start
-    y_bounds = []
+    y_bounds, y_time, disk_rows = [], [], []
     cover_cache: dict[int, torch.Tensor] = {}
     zone_lb = torch.from_numpy(lb)
     for j, tau in enumerate(times):
@@ -455,6 +463,7 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5, block: int = 1)
         y_ids = np.arange(next_var, next_var + len(ms))
         next_var += len(ms)
         y_bounds.append(np.full(len(ms), float(count[j])))
+        y_time.append(np.full(len(ms), j))
         # Y[j, m] - count_j * sum of node masses that can cover m <= 0
         row_of_m = np.full(m, -1)
         row_of_m[ms] = np.arange(n_ub, n_ub + len(ms))
@@ -467,6 +476,7 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5, block: int = 1)
         ub_rows += [np.full(len(ms), n_ub), np.full(len(nodes_v), n_ub)]
         ub_cols += [y_ids, nodes_v]
         ub_vals += [np.ones(len(ms)), -float(count[j]) * cap[nodes_z]]
+        disk_rows.append(n_ub)
         n_ub += 1
     n_vars = next_var
     a_eq = sp.csr_matrix((np.concatenate(eq_vals), (np.concatenate(eq_rows), np.concatenate(eq_cols))),
@@ -475,16 +485,261 @@ def build_flight_lp(config: UAVEnvConfig, coarse_slots: int = 5, block: int = 1)
                          shape=(n_ub, n_vars))
     cost = np.zeros(n_vars)
     cost[y_start:] = -1.0
+    # finite boxes implied by the rows (a group's mass and flows are at most its K_g, Y[j, m] at most
+    # n_j): they leave the LP's feasible set as it is and make the dual objective of any dual vector
+    # finite (certified_lower_bound)
+    group_k = np.array([float(k) for _, k in groups])
+    node_group = np.array([gi for gi, _, _ in node_zone_of_var], dtype=np.int64)
     bounds = np.zeros((n_vars, 2))
-    bounds[:, 1] = np.inf
+    bounds[:n_nodes, 1] = group_k[node_group]
+    bounds[n_nodes:y_start, 1] = group_k[node_group[arc_from]] if n_arcs else []
     bounds[y_start:, 1] = np.concatenate(y_bounds) if y_bounds else []
     return FlightLP(
         c=cost, a_ub=a_ub, b_ub=np.zeros(n_ub), a_eq=a_eq, b_eq=np.concatenate(b_eq), bounds=bounds,
         scale=1.0 / (c.episode_steps * m),
         sizes={"variables": n_vars, "nodes": n_nodes, "arcs": n_arcs, "coverage_vars": n_vars - y_start,
                "rows_eq": n_eq, "rows_ub": n_ub, "nonzeros": int(a_eq.nnz + a_ub.nnz)},
-        times=times,
+        times=times, y_time=np.concatenate(y_time) if y_time else np.zeros(0, dtype=np.int64),
+        flow={"node_group": node_group, "node_time": np.array([j for _, j, _ in node_zone_of_var], dtype=np.int64),
+              "arc_from": arc_from, "arc_to": arc_to, "group_k": group_k, "disk_rows": np.array(disk_rows, dtype=np.int64),
+              "start_nodes": [node_index[gi][0][start] for gi, (start, _) in enumerate(groups)]},
     )
+
+
+# --------------------------------------------------------------------------- certified value
+def stacked_rows(lp: FlightLP) -> tuple[Any, np.ndarray, np.ndarray]:
+    """The LP's rows as one matrix A [R, n] with row_lo <= A x <= row_hi (inequalities first)."""
+    import scipy.sparse as sp
+
+    a = sp.vstack([lp.a_ub, lp.a_eq]).tocsr()
+    lo = np.concatenate([np.full(lp.a_ub.shape[0], -np.inf), lp.b_eq])
+    hi = np.concatenate([lp.b_ub, lp.b_eq])
+    return a, lo, hi
+
+
+def certified_lower_bound(
+    c: np.ndarray, a: Any, row_lo: np.ndarray, row_hi: np.ndarray, col_lo: np.ndarray, col_hi: np.ndarray,
+    row_dual: np.ndarray,
+) -> float:
+    """A lower bound on min c @ x s.t. row_lo <= A x <= row_hi, col_lo <= x <= col_hi, from ANY row duals y [R].
+
+    Weak (Lagrangian) duality: for every feasible x, c x = (c - A^T y) x + y (A x) >= sum_j min over
+    x_j in [l_j, u_j] of d_j x_j + sum_i min over r_i in [lo_i, hi_i] of y_i r_i, with d = c - A^T y.
+    Entries of y that would make a row's term -inf (y_i > 0 on a row without a finite lower end, y_i < 0
+    without an upper end) are set to 0 first; the boxes must be finite where d_j could have either sign.
+    Float rounding is covered by a margin of 1e-12 of the terms' magnitudes. Shapes: c, col_lo, col_hi [n].
+    """
+    y = np.asarray(row_dual, dtype=np.float64).copy()
+    y[~np.isfinite(y)] = 0.0
+    y[(y > 0) & ~np.isfinite(row_lo)] = 0.0
+    y[(y < 0) & ~np.isfinite(row_hi)] = 0.0
+    d = np.asarray(c, dtype=np.float64) - a.T @ y
+    with np.errstate(invalid="ignore"):
+        row_terms = np.where(y > 0, y * row_lo, np.where(y < 0, y * row_hi, 0.0))
+        col_terms = np.where(d > 0, d * col_lo, np.where(d < 0, d * col_hi, 0.0))
+    if not (np.isfinite(row_terms).all() and np.isfinite(col_terms).all()):
+        return -math.inf
+    scale = abs(a).T @ np.abs(y) + np.abs(c)  # bounds the rounding error of d, per column
+    box = np.maximum(np.abs(col_lo), np.abs(col_hi))
+    margin = 1e-12 * (np.abs(row_terms).sum() + np.abs(col_terms).sum() + float(scale @ box)) + 1e-12
+    return float(math.fsum(row_terms) + math.fsum(col_terms) - margin)
+
+
+def _arcs_by_time(lp: FlightLP) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per coarse step j: (src, dst [arcs from time j, sorted by src], segment starts, the distinct
+    src), for the dynamic programmes over the flow network."""
+    f = lp.flow
+    order = np.argsort(f["arc_from"], kind="stable")
+    a_from, a_to = f["arc_from"][order], f["arc_to"][order]
+    arc_time = f["node_time"][a_from]
+    per_time = []
+    for j in range(int(f["node_time"].max()) if len(a_from) else 0):
+        sel = np.nonzero(arc_time == j)[0]
+        src, dst = a_from[sel], a_to[sel]
+        starts = np.r_[0, np.nonzero(np.diff(src))[0] + 1] if len(src) else np.zeros(0, dtype=np.int64)
+        per_time.append((src, dst, starts, src[starts]))
+    return per_time
+
+
+def lagrangian_bound(lp: FlightLP, v: np.ndarray, arcs: list | None = None) -> float:
+    """The flight LP's Lagrangian bound (a score) for multipliers v [rows_ub] of its inequality rows,
+    with the flow rows kept exact. Valid for ANY v (negative entries count as 0).
+
+    For every feasible x: sum Y <= sum Y + v (b_ub - A_ub x) (v >= 0) = v b_ub + the sum over the
+    variables of their weight d = (1 on Y) - A_ub^T v times x. Its maximum over the Y box is the sum of
+    the positive weights times the Y upper ends; over the flow polytope (K_g units from the start
+    zones through the time-expanded graph, a network matrix: its vertices are integral paths) it is
+    K_g times the heaviest path of each group, by a dynamic programme backwards over the coarse times.
+    So the value is at least the LP optimum (equal at an optimal dual), hence above every policy.
+    A margin of 1e-12 of the magnitudes covers float rounding.
+    """
+    f = lp.flow
+    arcs = _arcs_by_time(lp) if arcs is None else arcs
+    v = np.maximum(np.asarray(v, dtype=np.float64), 0.0)
+    n_nodes = len(f["node_group"])
+    y0 = len(lp.c) - len(lp.y_time)
+    weight = -(lp.a_ub.T @ v)
+    if np.any(weight[n_nodes:y0] != 0.0):  # the dynamic programme gives the arcs no weight of their own
+        raise ValueError("lagrangian_bound: the inequality rows must not involve the arc variables")
+    gain = 1.0 + weight[y0:]
+    total = math.fsum(np.maximum(gain, 0.0) * lp.bounds[y0:, 1]) + math.fsum(v * lp.b_ub)
+    best = weight[:n_nodes].copy()  # heaviest path weight from each node to the last coarse time
+    for src, dst, starts, nodes in reversed(arcs):
+        if len(src):
+            best[nodes] = weight[nodes] + np.maximum.reduceat(best[dst], starts)
+    for gi, start in enumerate(f["start_nodes"]):
+        total += float(f["group_k"][gi]) * float(best[start].max())
+    margin = 1e-12 * (float(np.abs(weight).sum()) * max(1.0, float(f["group_k"].sum())) + abs(total)) + 1e-12
+    return min(1.0, (total + margin) * lp.scale)
+
+
+def _smoothed_lagrangian(lp: FlightLP, v: np.ndarray, mu: float, arcs: list, primal: bool = False):
+    """lagrangian_bound (times T M) with every max replaced by a log-sum-exp of temperature mu (above it,
+    by at most mu times the log of the choices): (value, gradient [rows_ub]), and with ``primal`` the
+    soft maximiser x [vars] too (near an LP optimum at a low mu). Only to choose v."""
+    from scipy.special import expit, logsumexp
+
+    f = lp.flow
+    n_nodes = len(f["node_group"])
+    y0 = len(lp.c) - len(lp.y_time)
+    weight = -(lp.a_ub.T @ v)
+    gain = (1.0 + weight[y0:]) / mu
+    y_up = lp.bounds[y0:, 1]
+    value = float((mu * y_up * np.logaddexp(0.0, gain)).sum()) + float(v @ lp.b_ub)
+    x = np.zeros(len(lp.c))
+    x[y0:] = y_up * expit(gain)
+    w = weight[:n_nodes] / mu
+    beta = w.copy()  # log of the summed exp(path weight / mu) from each node on
+    for src, dst, starts, nodes in reversed(arcs):
+        if len(src):
+            val = beta[dst]
+            top = np.maximum.reduceat(val, starts)
+            spread = np.exp(val - np.repeat(top, np.diff(np.r_[starts, len(src)])))
+            beta[nodes] = w[nodes] + top + np.log(np.add.reduceat(spread, starts))
+    prob = np.zeros(n_nodes)  # expected UAVs per node under the Gibbs distribution of the paths
+    for gi, start in enumerate(f["start_nodes"]):
+        k, log_z = float(f["group_k"][gi]), logsumexp(beta[start])
+        value += k * mu * log_z
+        prob[start] += k * np.exp(beta[start] - log_z)
+    for src, dst, starts, nodes in arcs:
+        if len(src):
+            prob += np.bincount(dst, weights=prob[src] * np.exp(beta[dst] - beta[src] + w[src]), minlength=n_nodes)
+    x[:n_nodes] = prob
+    grad = lp.b_ub - lp.a_ub @ x
+    return (value, grad, x) if primal else (value, grad)
+
+
+TEMPERATURES = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003)
+
+
+def lagrangian_solve(lp: FlightLP, v: np.ndarray | None = None, temperatures=TEMPERATURES, iterations: int = 300,
+                     time_limit_s: float = 600.0, verbose: bool = False) -> tuple[float, np.ndarray]:
+    """Multipliers by L-BFGS-B (v >= 0) on the smoothed Lagrangian, one temperature after another (each
+    from the last one's v), scoring each with the exact lagrangian_bound: (least bound, its v [rows_ub]).
+    Start (v None): 1 on the one-disk rows (the bound K c_max / M), 0 elsewhere."""
+    from scipy.optimize import minimize
+
+    arcs = _arcs_by_time(lp)
+    if v is None:
+        v = np.zeros(lp.a_ub.shape[0])
+        v[lp.flow["disk_rows"]] = 1.0
+    v = np.maximum(np.asarray(v, dtype=np.float64), 0.0)
+    best, best_v, start = lagrangian_bound(lp, v, arcs), v.copy(), time.perf_counter()
+    deadline = start + time_limit_s
+
+    def fun(z, mu):
+        if time.perf_counter() > deadline:
+            raise TimeoutError
+        val, grad = _smoothed_lagrangian(lp, z, mu, arcs)
+        return val * lp.scale, grad * lp.scale
+
+    for mu in temperatures:
+        if time.perf_counter() > deadline:
+            break
+        trace = []
+        try:
+            res = minimize(fun, v, args=(mu,), jac=True, method="L-BFGS-B", bounds=[(0, None)] * len(v),
+                           callback=lambda z: trace.append(z.copy()), options={"maxiter": iterations})
+            v = np.maximum(res.x, 0.0)
+        except TimeoutError:  # the last accepted iterate of this temperature
+            v = trace[-1] if trace else v
+        value = lagrangian_bound(lp, v, arcs)
+        if value < best:
+            best, best_v = value, v.copy()
+        if verbose:
+            print(f"flight-aware bound: temperature {mu:g}: {value:.5f} (least {best:.5f}, "
+                  f"{time.perf_counter() - start:.0f} s)", flush=True)
+    return best, best_v
+
+
+def lp_coverage_profile(lp: FlightLP, v: np.ndarray, num_zones: int, mu: float = 0.003) -> tuple[np.ndarray, float]:
+    """Where the LP's score comes from: the covered fraction per slot at each coarse time [times] of the
+    soft maximiser of the smoothed Lagrangian at multipliers v and temperature mu (near an LP optimum
+    when v is near optimal), and that point's score. A diagnostic, not a bound."""
+    _, _, x = _smoothed_lagrangian(lp, np.maximum(v, 0.0), mu, _arcs_by_time(lp), primal=True)
+    y0 = len(lp.c) - len(lp.y_time)
+    per = np.bincount(lp.y_time, weights=x[y0:], minlength=len(lp.times))
+    slots = np.zeros(len(lp.times))
+    slots[lp.y_time] = lp.bounds[y0:, 1]
+    return np.where(slots > 0, per / np.maximum(slots, 1.0) / num_zones, 0.0), float(x[y0:].sum() * lp.scale)
+
+
+def static_cover_bound(config: UAVEnvConfig, cells_per_zone: int = 4, time_limit_s: float = 300.0,
+                       verbose: bool = False) -> dict[str, float]:
+    """An upper bound on the zones K UAVs can cover in ONE slot, anywhere in the hall (links dropped):
+    the maximum-coverage MILP over cells of zone_m / cells_per_zone, a UAV count x_Q per cell Q, zone m
+    coverable from Q when some point of Q is within R_c of its centre and the zone-level visibility
+    table says visible or may be (generous_cover at 0), at most min(c_max, |set|) zones per UAV.
+    Every real placement is a feasible point (each UAV in a cell of its own zone), so HiGHS's proven
+    dual bound is a bound on every slot's covered fraction. -> {"bound", "best", "time_s"} (fractions)."""
+    import scipy.sparse as sp
+    from scipy.optimize import Bounds, LinearConstraint, milp
+
+    c = config
+    g, m, sub = c.grid_size, c.num_zones, int(cells_per_zone)
+    base = generous_cover(c, 0.0).numpy()
+    centres = zone_centres_m(c.area_m, g).double().numpy()
+    n = g * sub
+    row, col = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    lo = np.stack([col.ravel(), row.ravel()], -1) * (c.zone_m / sub)
+    gap = np.maximum(0.0, np.maximum(lo[:, None, :] - centres[None], centres[None] - lo[:, None, :] - c.zone_m / sub))
+    zone = (row.ravel() // sub) * g + col.ravel() // sub
+    cover = ((gap * gap).sum(-1) <= c.coverage_range_m ** 2 * (1 + 1e-9)) & base[zone]  # [cells, M]
+    cap = np.minimum(cover.sum(1), max_zones_in_disk(c.coverage_range_m / c.zone_m)).astype(float)
+    q = len(zone)
+    ci, mi = np.nonzero(cover)
+    a = sp.vstack([
+        sp.csr_matrix((np.r_[-np.ones(len(ci)), np.ones(m)], (np.r_[mi, np.arange(m)], np.r_[ci, q + np.arange(m)])),
+                      shape=(m, q + m)),  # y_m <= UAVs that can cover m
+        sp.csr_matrix((np.r_[-cap, np.ones(m)], (np.zeros(q + m, dtype=int), np.arange(q + m))), shape=(1, q + m)),
+        sp.csr_matrix((np.ones(q), (np.zeros(q, dtype=int), np.arange(q))), shape=(1, q + m)),  # K UAVs
+    ]).tocsr()
+    lo_r = np.r_[np.full(m + 1, -np.inf), c.num_uavs]
+    hi_r = np.r_[np.zeros(m + 1), c.num_uavs]
+    start = time.perf_counter()
+    res = milp(np.r_[np.zeros(q), -np.ones(m)] / m, constraints=LinearConstraint(a, lo_r, hi_r),
+               integrality=np.r_[np.ones(q), np.zeros(m)],
+               bounds=Bounds(np.zeros(q + m), np.r_[np.full(q, float(c.num_uavs)), np.ones(m)]),
+               options={"time_limit": float(time_limit_s), "disp": bool(verbose)})
+    dual = getattr(res, "mip_dual_bound", None)
+    if dual is None or not np.isfinite(dual):
+        raise RuntimeError(f"static_cover_bound: no dual bound from HiGHS ({res.message})")
+    return {"bound": min(1.0, -float(dual) * (1 + 1e-6) + 1e-9), "best": -float(res.fun) if res.x is not None else 0.0,
+            "time_s": time.perf_counter() - start}
+
+
+def solve_lp_exact(lp: FlightLP, time_limit_s: float = 600.0, verbose: bool = False) -> float:
+    """SciPy's HiGHS on the whole LP (small LPs; tests): its optimal row duals certified by
+    certified_lower_bound, as a score. Raises RuntimeError when HiGHS does not reach optimality."""
+    from scipy.optimize import linprog
+
+    res = linprog(lp.c, A_ub=lp.a_ub, b_ub=lp.b_ub, A_eq=lp.a_eq, b_eq=lp.b_eq, bounds=lp.bounds, method="highs",
+                  options={"time_limit": float(time_limit_s), "disp": bool(verbose)})
+    if res.status != 0:
+        raise RuntimeError(f"flight bound LP not solved: status {res.status} ({res.message})")
+    a, lo, hi = stacked_rows(lp)
+    y = np.concatenate([res.ineqlin.marginals, res.eqlin.marginals])
+    return min(1.0, -certified_lower_bound(lp.c, a, lo, hi, lp.bounds[:, 0], lp.bounds[:, 1], y) * lp.scale)
 
 
 # --------------------------------------------------------------------------- solve + cache
@@ -502,13 +757,14 @@ def default_block(config: UAVEnvConfig, coarse_slots: int) -> int:
     return 2 if far and config.grid_size % 2 == 0 else 1
 
 
-def bound_cache_key(config: UAVEnvConfig, coarse_slots: int, block: int | None = None) -> str:
+def bound_cache_key(config: UAVEnvConfig, coarse_slots: int, block: int | None = None, method: str = "lagrangian") -> str:
     """The hash of the fields in BOUND_FIELDS and the LP's options (block None: default_block)."""
     fields = {f: getattr(config, f) for f in BOUND_FIELDS}
     if config.floorplan.endswith((".yaml", ".yml")):  # a floor-plan file: its content matters, not its name
         fields["floorplan"] = Path(config.floorplan).read_text()
     block = default_block(config, coarse_slots) if block is None else block
-    options = {"coarse_slots": coarse_slots, **({"block": block} if block != 1 else {})}
+    options = {"coarse_slots": coarse_slots, **({"block": block} if block != 1 else {}),
+               **({"method": method} if method != "lagrangian" else {})}
     blob = json.dumps({"fields": fields, **options, "version": BOUND_VERSION}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
@@ -523,9 +779,9 @@ def shipped_bounds() -> dict[str, dict[str, Any]]:
 
 
 def solve_estimate_s(nonzeros: int) -> float:
-    """A rough CPU time of the solve: 0.43 s x (nonzeros / 1e5)^2.5, fitted to the shipped presets'
-    solves on one core (ec3: 0.38 M nonzeros, 11 s; paper: 1.2 M, 214 s)."""
-    return 0.43 * (nonzeros / 1e5) ** 2.5
+    """A rough time of the Lagrangian solve on one core: 1 s per 10,000 nonzeros (paper preset: 0.6 M
+    nonzeros at R_c = 1 zone width, 57 s; 1.2 M at 3, 115 s)."""
+    return nonzeros / 1e4
 
 
 def solve_announcement(sizes: dict[str, int], time_limit_s: float) -> str:
@@ -542,24 +798,27 @@ def solve_flight_bound(
     *,
     coarse_slots: int = 5,
     block: int | None = None,
-    time_limit_s: float = 1800.0,
+    method: str = "lagrangian",
+    time_limit_s: float = 600.0,
     cache_dir: str | os.PathLike | None = DEFAULT_CACHE_DIR,
     verbose: bool = True,
 ) -> dict[str, Any]:
     """The flight-aware bound with its details: {"bound", "solve_time_s", "build_time_s", "cpu_time_s"
-    (build + solve, this process), "sizes", "status", "cached", "coarse_slots", "block"}. block None:
-    default_block. Cached in memory and (unless cache_dir is None) as JSON in
+    (build + solve, this process), "sizes", "status", "method", "cached", "coarse_slots", "block"}. block None:
+    default_block; method "lagrangian" (lagrangian_solve, any size) or "highs" (solve_lp_exact, small LPs). Cached in memory and (unless cache_dir is None) as JSON in
     cache_dir, keyed by the hash of the fields in BOUND_FIELDS and the options. A config that is neither
     shipped nor cached is solved (once: another process asking for it meanwhile waits for it); with
-    ``verbose`` a line says so first and HiGHS logs its progress."""
+    ``verbose`` a line says so first and a line per temperature of the Lagrangian follows."""
+    if method not in ("lagrangian", "highs"):
+        raise ValueError(f"method={method!r}: allowed values are 'lagrangian' or 'highs'")
     block = default_block(config, coarse_slots) if block is None else block
-    key = bound_cache_key(config, coarse_slots, block)
+    key = bound_cache_key(config, coarse_slots, block, method)
     if key in _MEMORY:
         return {**_MEMORY[key], "cached": True}
     if key in shipped_bounds():
         return {**shipped_bounds()[key], "cached": True}
     if cache_dir is None:
-        return _solve(config, coarse_slots, block, time_limit_s, verbose, key, None)
+        return _solve(config, coarse_slots, block, method, time_limit_s, verbose, key, None)
     path = Path(cache_dir) / f"{key}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     # processes that need the same bound (make -j2 figures, a figure beside evaluate.py) wait here
@@ -570,30 +829,29 @@ def solve_flight_bound(
             result = json.loads(path.read_text())
             _MEMORY[key] = result
             return {**result, "cached": True}
-        return _solve(config, coarse_slots, block, time_limit_s, verbose, key, path)
+        return _solve(config, coarse_slots, block, method, time_limit_s, verbose, key, path)
 
 
-def _solve(config: UAVEnvConfig, coarse_slots: int, block: int, time_limit_s: float, verbose: bool, key: str,
-           path: Path | None) -> dict[str, Any]:
-    """Build and solve the LP of solve_flight_bound, keep its result in memory and (path) as JSON."""
-    from scipy.optimize import linprog
-
+def _solve(config: UAVEnvConfig, coarse_slots: int, block: int, method: str, time_limit_s: float, verbose: bool,
+           key: str, path: Path | None) -> dict[str, Any]:
+    """Build the LP of solve_flight_bound and bound it (method "lagrangian": lagrangian_solve, certified
+    by lagrangian_bound whatever the time limit left of it; "highs": solve_lp_exact); keep the result in
+    memory and (path) as JSON."""
     start, cpu = time.perf_counter(), time.process_time()
     lp = build_flight_lp(config, coarse_slots, block)
     built = time.perf_counter()
     if verbose:
         print(solve_announcement(lp.sizes, time_limit_s), flush=True)
-    res = linprog(lp.c, A_ub=lp.a_ub, b_ub=lp.b_ub, A_eq=lp.a_eq, b_eq=lp.b_eq, bounds=lp.bounds, method="highs-ipm",
-                  options={"time_limit": float(time_limit_s), "disp": bool(verbose), "presolve": True})
+    if method == "lagrangian":
+        value, _ = lagrangian_solve(lp, time_limit_s=time_limit_s, verbose=verbose)
+        status = "Lagrangian bound (flow rows exact), multipliers by L-BFGS-B on its smoothing"
+    else:
+        value = solve_lp_exact(lp, time_limit_s, verbose)
+        status = "HiGHS optimum, certified from its duals"
     solved = time.perf_counter()
-    if res.status != 0:
-        raise RuntimeError(f"flight bound LP not solved to optimality: status {res.status} ({res.message}); "
-                           f"raise time_limit_s={time_limit_s} or coarse_slots={coarse_slots}")
-    # HiGHS stops at relative dual / primal tolerances ~1e-7: add a margin so the value stays a bound
-    value = min(1.0, -res.fun * lp.scale * (1 + 1e-6) + 1e-6)
     result = {"bound": value, "build_time_s": built - start, "solve_time_s": solved - built,
-              "cpu_time_s": time.process_time() - cpu, "sizes": lp.sizes,
-              "status": res.message, "coarse_slots": coarse_slots, "block": block, "config": {f: getattr(config, f) for f in BOUND_FIELDS}}
+              "cpu_time_s": time.process_time() - cpu, "sizes": lp.sizes, "status": status, "method": method,
+              "coarse_slots": coarse_slots, "block": block, "config": {f: getattr(config, f) for f in BOUND_FIELDS}}
     _MEMORY[key] = result
     if path is not None:
         dump_json(result, path)
@@ -610,7 +868,10 @@ def flight_upper_bound(config: UAVEnvConfig, **options: Any) -> float:
     to the nearest tau_j; Y[j, m] (slots of zone m covered among those of tau_j) is at most their
     number n_j, at most n_j times the UAV mass at tau_j that can cover m within the generous sets
     (expanded by the flight between t and tau_j), and sum_m Y[j, m] <= n_j * sum_z cap(z) mass(z).
-    Objective: sum Y / (T M). Options: coarse_slots (5), block (default_block: masses on block x block
-    squares of zones, build_flight_lp), time_limit_s (1800), cache_dir, verbose.
+    Objective: sum Y / (T M). The value returned is the LP's Lagrangian bound (lagrangian_bound) at
+    the multipliers lagrangian_solve finds: at least the LP optimum whatever they are, so a solve cut
+    short by time_limit_s is still a bound. Options: coarse_slots (5), block (default_block: masses on
+    block x block squares of zones, build_flight_lp), method ("lagrangian"; "highs": SciPy's exact
+    solve, small LPs), time_limit_s (600), cache_dir, verbose.
     """
     return float(solve_flight_bound(config, **options)["bound"])
