@@ -15,13 +15,13 @@ fairness_mean, per-seed values.
 
 from __future__ import annotations
 
-import time
+from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from uav_torchrl import figures as F
 from uav_torchrl.cli import run_or_exit
+from uav_torchrl.evaluation import solver_log
 
 NAME = "fig2a_coverage_vs_range"
 
@@ -30,7 +30,6 @@ def csv_series(path: str, ranges: list[float]) -> tuple[list[tuple[str, list, li
     """The methods of a fig2a CSV (the flight-aware bound left out: it is recomputed), as plotted
     series [(method, per range the per-seed coverage, per range [fairness_mean])], and the replicates."""
     import csv
-    from pathlib import Path
 
     if not Path(path).is_file():
         raise ValueError(f"replot={path}: no such CSV file")
@@ -64,8 +63,6 @@ def figure(cfg: DictConfig) -> None:
         note = f"methods from {cfg.replot}; " + ("" if any(n == "drl_ec3" for n, _, _ in series)
                                                  else "DRL-EC3 not in that run")
         import json
-        from pathlib import Path
-
         source = Path(str(cfg.replot)).with_suffix(".json")  # the redrawn run's own report, kept whole
         record = {"replot_of": {"csv": str(cfg.replot),
                                 "report": json.loads(source.read_text()) if source.is_file() else None}}
@@ -106,19 +103,21 @@ def figure(cfg: DictConfig) -> None:
 
 def bounds_series(cfg: DictConfig, configs: list, n_reps: int) -> list[list[float | None]]:
     """The flight-aware bound per range (one value for every replicate: it holds for every seed),
-    shipped or cached under cache_dir; None where method=highs stopped short."""
+    shipped or cached under cache_dir; None where method=highs stopped short. A solve's log goes to
+    the run folder's solver.log."""
     from uav_torchrl.baselines import solve_flight_bound
 
     opts = {"cache_dir": f"{cfg.cache_dir}/flight_bound", **OmegaConf.to_container(cfg.flight_bound_options, resolve=True)}
     out = []
-    for r, config in zip(cfg.ranges_zones, configs):
-        try:  # the Lagrangian bound is certified at any time limit; only method=highs can stop short
-            value = solve_flight_bound(config, **opts)["bound"]
-            print(f"R_c={r:.2f} zones flight-aware upper bound={value:.3f}")
-        except RuntimeError as exc:
-            value = None
-            print(f"R_c={r:.2f} zones flight-aware upper bound: left out, {exc}")
-        out.append([value] * n_reps)
+    with solver_log(Path(F.run_dir_of_hydra()) / "solver.log"):
+        for r, config in zip(cfg.ranges_zones, configs):
+            try:  # the Lagrangian bound is certified at any time limit; only method=highs can stop short
+                value = solve_flight_bound(config, **opts)["bound"]
+                print(f"R_c={r:.2f} zones flight-aware upper bound={value:.3f}")
+            except RuntimeError as exc:
+                value = None
+                print(f"R_c={r:.2f} zones flight-aware upper bound: left out, {exc}")
+            out.append([value] * n_reps)
     return out
 
 
@@ -132,7 +131,7 @@ def draw(cfg: DictConfig, run_dir: str, start: float, reps: list[dict], base, se
     fig, ax = plt.subplots(figsize=(8.4, 4.2))
     x = [float(r) for r in cfg.ranges_zones]
     for name, cov, fair in series:
-        stats = [F.band(c) for c in cov]
+        stats = [F.band(c, floor=0.0) for c in cov]  # a coverage score is never below 0
         style = F.series_style(name)
         if name == "upper_bound":
             style.update(linestyle=":", marker=None)
@@ -156,16 +155,13 @@ def draw(cfg: DictConfig, run_dir: str, start: float, reps: list[dict], base, se
     if note:
         ax.annotate(note, xy=(1.02, 0.0), xycoords="axes fraction", ha="left", va="bottom", fontsize=7,
                     annotation_clip=False)
-    paths = F.write_outputs(run_dir, NAME, fig, rows, cfg, reps, start,
-                            columns=["method", "range_zones", "range_m", "coverage_mean", "coverage_ci_low",
-                                     "coverage_ci_high", "n", "fairness_mean", "per_seed"],
-                            env_config=base.to_dict(), **record, summary=summary)
-    print(f"wrote {paths['png']} (+ .csv, .json) in {time.perf_counter() - start:.0f} s")
+    F.finish(run_dir, NAME, fig, rows, cfg, reps, start,
+             columns=["method", "range_zones", "range_m", "coverage_mean", "coverage_ci_low", "coverage_ci_high", "n",
+                      "fairness_mean", "per_seed"],
+             env_config=base.to_dict(), **record, summary=summary)
 
 
-@hydra.main(config_path="../configs/recipe", config_name=NAME, version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    run_or_exit(figure, cfg)
+main = F.figure_main(NAME, figure)
 
 
 if __name__ == "__main__":
