@@ -154,7 +154,8 @@ def base_env_config(cfg: DictConfig, checkpoint: str | None = None) -> UAVEnvCon
         from uav_torchrl.checkpoint import load_checkpoint
 
         return UAVEnvConfig(**load_checkpoint(checkpoint)["env_config"])
-    return UAVEnvConfig.paper(**OmegaConf.to_container(cfg.get("env") or {}, resolve=True))
+    env = cfg.get("env") or {}
+    return UAVEnvConfig.paper(**(OmegaConf.to_container(env, resolve=True) if OmegaConf.is_config(env) else dict(env)))
 
 
 def _leaves(tree: Any, prefix: str = "") -> dict[str, Any]:
