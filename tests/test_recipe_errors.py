@@ -22,6 +22,7 @@ from uav_torchrl.cli import run_or_exit
 
 ROOT = Path(__file__).resolve().parents[1]
 NAVIGATOR = str(ROOT / "checkpoints" / "navigator_paper_hall.pt")
+TEAM = str(ROOT / "checkpoints" / "team_navigator_paper_hall.pt")
 SLOW_S = 60.0  # an error reported later than this came after long work (training: minutes)
 
 
@@ -66,6 +67,25 @@ def _cases():
         cases.append(("evaluate", evaluate + args, words, name))
     cases.append(("evaluate", ["policies=[dqn]", "checkpoints.dqn={NOWHERE}"],
                   ["checkpoints.dqn", "{NOWHERE}", "does not exist"], "missing_checkpoint"))
+    names = {  # issue 32: the team navigator is team, dqn a Q-network; checkpoints is a mapping of one path each
+        "team_as_dqn": (["policies=[dqn]", f"checkpoints.dqn={TEAM}"], ["checkpoints.dqn=", "team navigator", "name it team"]),
+        "dqn_as_team": (["policies=[team]", f"checkpoints.team={NAVIGATOR}"], ["checkpoints.team=", "DQN", "name it dqn"]),
+        "checkpoints_string": (["policies=[dqn]", f"checkpoints={TEAM}"],
+                               ["checkpoints=", "mapping", f"'checkpoints={{team: {TEAM}}}'"]),
+        "checkpoint_key": ([f"checkpoint={TEAM}"], ["checkpoint=", f"'checkpoints={{team: {TEAM}}}'", "policies=[team]"]),
+        "checkpoint_unused": (["policies=[lloyd]", f"checkpoints.team={TEAM}"], ["checkpoints.team=", "not in policies"]),
+        "checkpoints_list": (["policies=[team]", f"checkpoints={{team: [{TEAM},{TEAM}]}}"], ["checkpoints.team=", "one path"]),
+        "team_without_checkpoint": (["policies=[team]"], ["checkpoints.team=None", "model=team"]),
+        "one_unknown_name": (["policies=lloid"], ["policies=['lloid']", "unknown policy 'lloid'"]),
+        "policy_twice": (["policies=[lloyd,lloyd]"], ["policies=", "twice"]),
+        "seed_key": (["seed=7"], ["seed=7", "seed_offset=7 seeds=1"]),
+        "level_text": (["level=abc"], ["level='abc'", "number"]),
+        "threads_zero": (["num_threads=0"], ["num_threads=0", ">= 1"]),
+        "device_unknown": (["device=gpu"], ["device='gpu'", "torch device"]),
+        "bound_not_bool": (["upper_bound=maybe"], ["upper_bound='maybe'", "true or false"]),
+    }
+    for name, (args, words) in names.items():
+        cases.append(("evaluate", ["seeds=1", "upper_bound=false", "flight_bound=false", *args], words, name))
     cases.append(("evaluate", ["env=nosuch"], ["env/nosuch", "Available options"], "unknown_preset"))  # Hydra's own error
     cases.append(("evaluate", ["policies=[dqn]", f"checkpoints.dqn={NAVIGATOR}", "env.observation=rss"],
                   ["observation", "'local'", "'rss'"], "navigator_rss"))
@@ -75,6 +95,17 @@ def _cases():
     cases.append(("render_episode", ["checkpoint={NOWHERE}"], ["{NOWHERE}", "does not exist"],
                   "missing_checkpoint"))
     cases.append(("render_episode", render + ["env.observation=rss"], ["observation", "'local'", "'rss'"], "navigator_rss"))
+    render_inputs = {  # before the episode (issue 32)
+        "checkpoints_key": ([f"checkpoints={TEAM}"], ["checkpoints=", "checkpoint=PATH"]),
+        "seed_text": (["seed=abc"], ["seed='abc'", "integer"]),
+        "seeds_key": (["seeds=3"], ["seeds=3", "one episode", "seed=S"]),
+        "every_zero": (["every=0"], ["every=0", ">= 1"]),
+        "out_not_gif": (["out={tmp}/x.png"], ["out=", "x.png", ".gif"]),
+        "out_folder_missing": (["out={NOWHERE}.gif"], ["out=", "/nonexistent", "does not exist"]),
+        "still_folder_missing": (["still=/nonexistent/x.png"], ["still=", "/nonexistent", "does not exist"]),
+    }
+    for name, (args, words) in render_inputs.items():
+        cases.append(("render_episode", render + args, words, name))
     for fig in FIGURES:  # the whole path of each figure recipe; every input: test_figure_inputs_are_checked_first
         override, key = MISSING_CKPT[fig]
         cases.append((fig, [override], [key, NOWHERE], "missing_checkpoint"))
@@ -84,6 +115,21 @@ def _cases():
         cases.append(("ddpg_ec3_train", args, words, name))
         cases.append(("bench_train", ["frames=1", *args], words, name))
     cases.append(("bench_train", ["frames=0"], ["frames=0", ">= 1"], "frames_zero"))
+    train = {  # dqn_train, the one runner's recipe (issue 32): refused before any file is written
+        "team_with_dqn_loss": (["model=team", "loss=dqn"], ["loss=dqn", "model=team trains with loss=mappo or loss=goal_dqn"]),
+        "unread_key": (["model=team", "buffer.size=5"], ["buffer.size", "not read by loss=mappo"]),
+        "unread_group_key": (["model=team", "exploration.eps_init=0.5"], ["exploration.eps_init", "not read by"]),
+        "lr_text": (["optim.lr=fast"], ["optim.lr='fast'", "number > 0"]),
+        "team_lr_text": (["model=team", "optim.lr=fast"], ["optim.lr='fast'", "number > 0"]),
+        "unknown_loss": (["loss=nonexistent"], ["loss/nonexistent", "Available options", "mappo"]),
+        "unknown_loss_name": (["loss.name=sarsa"], ["loss.name='sarsa'", "unknown", "goal_dqn"]),
+        "below_one_batch": (["model=team", "collector.total_frames=800"], ["collector.total_frames=800", "less than one batch"]),
+        "bad_loss_type": (["model=team", "loss.epochs=four"], ["loss:", "'four'", "Integer"]),
+        "navigator_needs_views": (["model=navigator", "env.observation=rss"], ["model=navigator", "env.observation=local"]),
+        "mistyped_top_key": (["sede=3"], ["sede=3", "not a key of this recipe"]),
+    }
+    for name, (args, words) in train.items():
+        cases.append(("dqn_train", args, words, name))
     cases.append(("summarize_runs", ["/nonexistent/runs"], ["folder=", "/nonexistent/runs", "metrics.json"], "missing_folder"))
     cases.append(("planner_agreement", ["{NOWHERE}"], ["{NOWHERE}", "does not exist"],
                   "missing_checkpoint"))
@@ -91,10 +137,13 @@ def _cases():
     cases.append(("ddpg_compare", ["{NOWHERE}"], ["{NOWHERE}", "does not exist"], "missing_checkpoint"))
     cases.append(("ddpg_compare", ["{NOWHERE}", "seeds=0"], ["seeds=0", ">= 1"], "seeds_zero"))
     cases.append(("ship_flight_bounds", ["presets=[nosuch]"], ["presets=[nosuch]", "'nosuch'", "allowed"], "unknown_preset"))
+    cases.append(("ship_flight_bounds", ["ranges=[0]"], ["ranges=[0]", "> 0"], "range_zero"))
+    cases.append(("bound_gap", ["cells=0"], ["cells=0", "> 0"], "cells_zero"))
+    cases.append(("bound_gap", ["range=3"], ["range=3", "unknown argument", "range_zones="], "unknown_key"))
     return [pytest.param(recipe, args, words, id=f"{recipe}-{name}") for recipe, args, words, name in cases]
 
 
-ARGPARSE = {"summarize_runs", "planner_agreement", "ship_flight_bounds", "ddpg_compare"}  # main(argv)
+ARGPARSE = {"summarize_runs", "planner_agreement", "ship_flight_bounds", "ddpg_compare", "bound_gap"}  # main(argv)
 _MODULES: dict[str, object] = {}
 
 
@@ -178,6 +227,12 @@ def _figure_cases():
             cases.append(pytest.param(fig, args, words, id=f"{fig}-{name}"))
         override, key = MISSING_CKPT[fig]
         cases.append(pytest.param(fig, [override], [key, NOWHERE], id=f"{fig}-missing_checkpoint"))
+        cases.append(pytest.param(fig, [f"checkpoints={NAVIGATOR}"], ["checkpoints=", "mapping"], id=f"{fig}-checkpoints_string"))
+    for fig in FIGURES[:4]:  # a checkpoint of another kind than its key names (issue 32)
+        cases.append(pytest.param(fig, [f"checkpoints.dqn={TEAM}"], ["checkpoints.dqn=", "team navigator", "checkpoints.team"],
+                                  id=f"{fig}-team_as_dqn"))
+        cases.append(pytest.param(fig, [f"checkpoints.team=[{NAVIGATOR}]"], ["checkpoints.team=", "DQN", "checkpoints.dqn"],
+                                  id=f"{fig}-dqn_as_team"))
     return cases
 
 
@@ -210,6 +265,21 @@ def test_figure_inputs_are_checked_first(figure, args, words, plans):
         assert word in line, (word, line)
 
 
+@pytest.mark.parametrize("figure", sorted(WITH_POLICIES))
+def test_figure_reads_one_policy_name_as_one_policy(figure):
+    """policies=lloyd is the method lloyd (not l, l, o, y, d); policies=lloid is refused naming it."""
+    from omegaconf import OmegaConf
+
+    from uav_torchrl import figures as F
+
+    cfg = F.resolve(OmegaConf.merge(_figure_config(figure), OmegaConf.from_dotlist(["policies=lloyd"])),
+                    overrides=["policies=lloyd"], log=lambda *_: None)
+    assert list(cfg.policies) == ["lloyd"]
+    with pytest.raises(ValueError, match="unknown policy 'lloid'"):
+        F.resolve(OmegaConf.merge(_figure_config(figure), OmegaConf.from_dotlist(["policies=lloid"])),
+                  overrides=["policies=lloid"], log=lambda *_: None)
+
+
 @pytest.mark.parametrize("figure", FIGURES)
 def test_figure_defaults_pass_the_checks(figure):
     """The checks refuse only bad input: each figure recipe's own config (and its quick profile) passes."""
@@ -220,3 +290,16 @@ def test_figure_defaults_pass_the_checks(figure):
     for quick in ("false", "true"):
         cfg = OmegaConf.merge(_figure_config(figure), OmegaConf.from_dotlist([f"quick={quick}"]))
         assert F.resolve(cfg, overrides=[f"quick={quick}"], log=lambda *_: None).seeds >= 1
+
+
+def test_hydras_advice_to_add_an_unknown_top_level_key_is_replaced():
+    """A mistyped top-level key: Hydra's '+key=value' advice would add a key nothing reads."""
+    from omegaconf.errors import ConfigKeyError
+
+    from uav_torchrl.cli import error_line
+
+    exc = ValueError("Could not override 'sede'.\nTo append to your config use +sede=3")
+    exc.__cause__ = ConfigKeyError("Key 'sede' is not in struct")
+    assert error_line(exc) == "error: sede=3: not a key of this recipe (a typo? + would add a key that nothing reads)"
+    dotted = ValueError("Could not override 'a.b'.\nTo append to your config use +a.b=3")
+    assert error_line(dotted).startswith("error: Could not override 'a.b'.")

@@ -13,6 +13,7 @@ episodes_per_seed: 2     # greedy evaluation episodes per replicate and point
 train_seed_offset: 0
 eval_seed_offset: 300000
 quick: false
+replot: null             # a fig2a CSV: redraw its methods with today's flight-aware bound, evaluating nothing
 num_threads: 1           # torch.set_num_threads (1 is fastest on the shared 2-core machine)
 cache_dir: outputs/figures/cache   # trained checkpoints, keyed by the hash of their training config
 
@@ -39,7 +40,7 @@ policies: [team, navigator, dqn, random, greedy, lloyd, evolutionary, frontier, 
 upper_bound: true        # static greedy placement (ignores flight): a reference, not a bound
 upper_bound_options: {rounds: 3, link_draws: 4}
 flight_bound: true       # the flight-aware LP upper bound, cached per config under cache_dir/flight_bound
-flight_bound_options: {} # e.g. {coarse_slots: 5}
+flight_bound_options: {} # e.g. {coarse_slots: 5, time_limit_s: 600}; the paper preset's 7 ranges are shipped
 baseline_options:        # per-baseline constructor options
   milp: {time_limit_s: 60}
 
@@ -62,6 +63,7 @@ quick_profile:
                 model.conv_channels=4, loss.minibatch_size=4]
   drl_ec3:
     train: false
+  upper_bound: false     # the static placement (~0.75, it ignores the flight) would squash the 30-slot curves (<= 0.2)
   upper_bound_options: {rounds: 1, link_draws: 1}
   baseline_options:
     milp: {time_limit_s: 5, link_draws: 1}

@@ -20,7 +20,7 @@ from uav_torchrl.envs import ec3
 from uav_torchrl.envs.config import HISTORY_SLOTS, UAVEnvConfig
 from uav_torchrl.envs.streams import ScenarioStreams, scenario_keys
 from uav_torchrl.envs.views import COARSE_CHANNELS, FINE_CHANNELS, local_views, scale_sinr, update_link_map, view_tables
-from uav_torchrl.world.floorplan import point_segment_distance_m
+from uav_torchrl.world.motion import point_segment_distance_m
 from uav_torchrl.world.generate import GENERATED, PlanPool, plan_pool
 from uav_torchrl.world.geodesic import zone_distances
 from uav_torchrl.world import (
@@ -114,7 +114,7 @@ class UAVNavigationEnv(EnvBase):
         self.pool: PlanPool | None = None
         self.plan_index: torch.Tensor | None = None
         if not self.generated:
-            floorplan = load_floorplan(c.floorplan, c.area_m)
+            floorplan = load_floorplan(c.floorplan, c.area_m, c.grid_size)
             self.walls_m = floorplan.walls_m.to(dev)
             self.wall_map = rasterise_walls(floorplan.walls_m, c.area_m, c.grid_size).to(dev)
             self.coverage = coverage_table(floorplan.walls_m, c.area_m, c.grid_size, c.coverage_range_m).to(dev)
