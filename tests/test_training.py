@@ -54,10 +54,11 @@ def test_registry_and_configs_agree():
     # the DQN family, the team navigator's learners (MAPPO, DQN over goals) and DRL-EC3 (its own recipe's config)
     from uav_torchrl.algorithms import ALGORITHMS, learner_class
 
-    assert sorted(ALGORITHMS) == sorted(LOSSES + ["mappo", "goal_dqn", "drl_ec3"])
+    assert sorted(ALGORITHMS) == sorted(LOSSES + ["mappo", "goal_dqn", "drl_ec3", "self_improve"])
     assert sorted(p.stem for p in Path(CONFIGS, "loss").glob("*.yaml")) == sorted(set(ALGORITHMS) - {"drl_ec3"})
     assert {learner_class(n).__name__ for n in LOSSES} == {"DQN"}
     assert (learner_class("mappo").__name__, learner_class("goal_dqn").__name__) == ("MAPPO", "GoalDQN")
+    assert learner_class("self_improve").__name__ == "SelfImprove"
 
 
 def test_env_overrides_without_plus():
