@@ -201,3 +201,12 @@ def test_a_bad_loss_setting_is_one_line(tmp_path, name, override, message):
     with pytest.raises(ValueError) as err:
         train(cfg_of(name, override), str(tmp_path / "run"), progress=False)
     assert str(err.value) == message and not (tmp_path / "run").exists()
+
+
+def test_only_the_training_command_line_is_checked(tmp_path):
+    """train(command_line=...) refuses an unread key given there; a caller's own settings (a figure
+    recipe training a learner inside its own Hydra app) are not the learner's command line."""
+    with pytest.raises(ValueError, match=r"^buffer.size: not read by loss=mappo"):
+        train(cfg_of("mappo", "collector.total_frames=40"), str(tmp_path / "a"), progress=False,
+              command_line=["model=team", "buffer.size=5"])
+    assert not (tmp_path / "a").exists()

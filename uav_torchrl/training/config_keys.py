@@ -29,21 +29,18 @@ def _leaves(tree: Any, prefix: str = "") -> list[str]:
     return [leaf for k, v in tree.items() for leaf in _leaves(v, f"{prefix}.{k}" if prefix else str(k))]
 
 
-def command_line_keys() -> list[str]:
-    """The keys of the run's Hydra overrides (none outside a Hydra app)."""
-    from hydra.core.hydra_config import HydraConfig
-
-    if not HydraConfig.initialized():
-        return []
-    keys = (o.lstrip("~+").split("=", 1)[0] for o in HydraConfig.get().overrides.task)
+def override_keys(overrides: list[str]) -> list[str]:
+    """The keys of Hydra override strings ("+a.b=1" -> "a.b"), Hydra's own left out."""
+    keys = (o.lstrip("~+").split("=", 1)[0] for o in overrides)
     return [k for k in keys if not (k == "hydra" or k.startswith("hydra."))]
 
 
-def check_config_keys(cfg: DictConfig, learner_cls, overrides: list[str] | None = None) -> None:
-    """Refuse a given key the learner does not read (one-line ValueError); drop the unread keys from cfg."""
+def check_config_keys(cfg: DictConfig, learner_cls, command_line: list[str]) -> None:
+    """Refuse a key of the ``command_line`` overrides that the learner does not read (one-line
+    ValueError); drop the unread keys from cfg."""
     allowed = (*COMMON_KEYS, *learner_cls.config_keys)
     name = cfg.loss.name
-    for key in command_line_keys() if overrides is None else overrides:
+    for key in override_keys(command_line):
         if not _covered(key, allowed):
             reads = ", ".join(sorted({p.split(".")[0] for p in learner_cls.config_keys}))
             raise ValueError(f"{key}: not read by loss={name} (it reads {reads} and the common settings); "

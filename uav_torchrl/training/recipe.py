@@ -31,7 +31,7 @@ def run_training(cfg: DictConfig) -> dict:
         if cfg.get("resume"):  # continue the same run in the checkpoint's folder, with its saved config
             run_dir = checkpoint_dir(cfg.resume)
             cfg = resume_config(cfg, list(HydraConfig.get().overrides.task))
-        metrics = train(cfg, run_dir)
+        metrics = train(cfg, run_dir, command_line=list(HydraConfig.get().overrides.task))
     except input_errors() as exc:
         exit_on(exc)
     finally:  # on error, or when resume wrote into the checkpoint's folder, drop Hydra's folder (only .hydra/ in it)

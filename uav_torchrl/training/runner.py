@@ -55,22 +55,25 @@ def log_libraries_to(run_dir: str):
     return undo
 
 
-def validate_config(cfg: DictConfig):
-    """The learner class of cfg after every check (common, the learner's own, unread keys): one-line ValueErrors."""
+def validate_config(cfg: DictConfig, command_line: list[str] | None = None):
+    """The learner class of cfg after every check (common, the learner's own, the keys given on the
+    ``command_line`` that it does not read): one-line ValueErrors."""
     cls = learner_class(cfg.loss.name)
     validate_common(cfg)
     cls.validate(cfg)
-    check_config_keys(cfg, cls)
+    check_config_keys(cfg, cls, command_line or [])
     return cls
 
 
-def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = None, progress: bool = True) -> dict:
+def train(cfg: DictConfig, run_dir: str, *, stop_after_batches: int | None = None, progress: bool = True,
+          command_line: list[str] | None = None) -> dict:
     """Train, evaluate and write config.yaml, versions.json, checkpoint.pt, metrics.json, learning_curve.png.
 
     stop_after_batches: stop as if interrupted after that many batches of this call (the resume
-    tests). Returns the metrics dict ({"interrupted": True, "frames": ..., "signal": ...} if stopped).
+    tests). command_line: the overrides the user gave (the recipe's), checked against what the
+    learner reads. Returns the metrics dict ({"interrupted": True, "frames": ..., "signal": ...} if stopped).
     """
-    cls = validate_config(cfg)
+    cls = validate_config(cfg, command_line)
     stop = StopSignals()  # from here on a SIGINT / SIGTERM ends in a checkpoint, even before the first batch
     learner, bar, quiet_bar, library_log = None, None, None, None
     try:
