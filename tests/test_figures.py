@@ -77,10 +77,10 @@ def test_fig2a_coverage_vs_range(tmp_path, cache):
     from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
     from uav_torchrl.evaluation import evaluate_policy
 
-    r = run_recipe("fig2a_coverage_vs_range", tmp_path, cache, "seeds=2", "policies=[random,lloyd]")
+    r = run_recipe("fig2a_coverage_vs_range", tmp_path, cache, "seeds=2", "policies=[random,lloyd]", "upper_bound=true")
     cfg, rows = r["config"], r["rows"]
     assert cfg["seeds"] == 2 and len(r["seeds"]) == 2
-    methods = set(cfg["policies"]) | {"upper_bound", "flight_bound"}
+    methods = set(cfg["policies"]) | {"upper_bound", "flight_bound"}  # quick mode leaves upper_bound out unless asked
     assert {row["method"] for row in rows} == methods
     assert len(rows) == len(methods) * len(cfg["ranges_zones"])  # one point per method and range
     for row in rows:
