@@ -32,13 +32,17 @@ LEARNERS = {  # name: (config file, overrides at smoke size, frames per batch)
                           "checkpoint.every_frames=128", "logger=csv", "env.episode_steps=20"], 64),
     "mappo": ("dqn_train", [*TEAM, "loss.minibatch_size=4", "loss.epochs=2"], 40),
     "goal_dqn": ("dqn_train", [*TEAM, "loss=goal_dqn", "loss.batch_size=4", "loss.updates_per_batch=2"], 40),
+    # each batch one searched episode of the 2 scenarios (2 decisions each), the buffer one batch
+    "self_improve": ("dqn_train", [*TEAM, "loss=self_improve", "loss.candidates=2", "loss.buffer_decisions=4",
+                                   "loss.minibatch_size=2", "loss.updates_per_batch=2"], 40),
     "drl_ec3": ("ddpg_ec3_train", ["logger=csv", "collector.num_envs=8", "collector.frames_per_batch=64",
                                    "collector.learning_starts=64", "optim.num_updates=2", "buffer.batch_size=32",
                                    "eval.every_frames=128", "checkpoint.every_frames=128", "eval.num_seeds=1",
                                    "eval.final_episodes=1", "env.episode_steps=20"], 64),
 }
 WEIGHTS = {"dqn": ["model", "loss", "optimizer"], "mappo": ["model", "critic", "optimizer"],
-           "goal_dqn": ["model", "loss", "optimizer"], "drl_ec3": ["actor", "critic", "loss", "actor_optimizer"]}
+           "goal_dqn": ["model", "loss", "optimizer"], "drl_ec3": ["actor", "critic", "loss", "actor_optimizer"],
+           "self_improve": ["model", "optimizer"]}
 
 
 def cfg_of(name: str, *overrides: str):

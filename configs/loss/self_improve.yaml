@@ -6,7 +6,7 @@ temperature: 0.1         # each UAV samples its conditional logits / temperature
 continuation: hold       # rollouts keep the candidate's goals (greedy: the network decides again every decision)
 replans: null            # continuation=greedy: re-decisions per rollout before the goals are kept (null: all)
 horizon: null            # decisions per rollout (null: to the episode's end)
-buffer_decisions: 320    # searched decisions kept (TorchRL replay buffer): 16 scenarios x 20 decisions
+buffer_decisions: 320    # searched decisions kept (TorchRL replay buffer): 16 scenarios x 20 decisions, one batch (not saved in checkpoints: resume is exact while it holds one batch)
 minibatch_size: 8        # decisions per gradient step
 updates_per_batch: 8     # gradient steps per collected batch
 rank_coef: 1.0           # weight of the listwise term (the winner first among the candidates)
