@@ -159,7 +159,8 @@ def test_evaluate_names_the_team_and_keeps_the_solver_log_off_the_screen(tmp_pat
     run = tmp_path / "run"
     argv = ["evaluate.py", "policies=[team,lloyd]", f"checkpoints={{team: {TEAM}}}", "seeds=1", "env=small",
             "env.grid_size=8", "env.episode_steps=20", "env.num_uavs=3", "upper_bound=false",
-            f"+flight_bound_options.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={run}"]
+            f"+flight_bound_options.cache_dir={tmp_path / 'cache'}", "+flight_bound_options.method=highs",
+            f"hydra.run.dir={run}"]  # method=highs: the exact LP by SciPy's HiGHS, which logs
     monkeypatch.setattr(sys, "argv", argv)
     monkeypatch.setenv("HYDRA_FULL_ERROR", "1")
     GlobalHydra.instance().clear()
