@@ -60,8 +60,10 @@ def figure(cfg: DictConfig) -> None:
         series, n_reps = csv_series(str(cfg.replot), [float(r) for r in cfg.ranges_zones])
         flight = bounds_series(cfg, [base.replace(coverage_range_m=float(r) * base.zone_m) for r in cfg.ranges_zones],
                                n_reps)
-        note = f"methods from {cfg.replot}; " + ("" if any(n == "drl_ec3" for n, _, _ in series)
-                                                 else "DRL-EC3 not in that run")
+        fewer = [f"{name}: {len(cov[0])} seed{'s' if len(cov[0]) > 1 else ''}" for name, cov, _ in series
+                 if len(cov[0]) < n_reps]  # e.g. a method added to the CSV from a run of its own
+        note = "; ".join([f"methods from {cfg.replot}", *fewer,
+                          *([] if any(n == "drl_ec3" for n, _, _ in series) else ["DRL-EC3 not in that run"])])
         import json
         source = Path(str(cfg.replot)).with_suffix(".json")  # the redrawn run's own report, kept whole
         record = {"replot_of": {"csv": str(cfg.replot),
