@@ -171,30 +171,6 @@ def test_smoke_training_run(tmp_path):
         load_drl_ec3_policy(str(tmp_path / "checkpoint.pt"), UAVNavigationEnv(**{**ckpt["env_config"], "num_uavs": 3}))
 
 
-DDPG_TINY = [
-    "logger=csv", "num_threads=1", "collector.num_envs=8", "collector.frames_per_batch=64",
-    "collector.total_frames=320", "collector.learning_starts=128", "optim.num_updates=4",
-    "buffer.batch_size=64", "eval.every_frames=192", "eval.num_seeds=1", "eval.final_episodes=1",
-    "env.episode_steps=20", "loss.tau=0.05",
-]
-
-
-def ddpg_cfg(*overrides: str):
-    from hydra import compose, initialize_config_dir
-
-    from uav_torchrl.training import register_configs
-
-    register_configs()
-    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
-        return compose(config_name="ddpg_ec3_train", overrides=[*DDPG_TINY, *overrides])
-
-
-def _leaves(tree, prefix=""):
-    if isinstance(tree, dict):
-        return {k2: v2 for k, v in tree.items() for k2, v2 in _leaves(v, f"{prefix}/{k}").items()}
-    return {prefix: tree}
-
-
 def test_ddpg_update_by_hand():
     """One DRL-EC3 update as the train loop does it: the critic loss is (Q(s, a) - y)^2 with
     y = r + gamma (1 - done) Q_target(s', mu_target(s')) from the *target* networks (made to differ
