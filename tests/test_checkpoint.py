@@ -131,7 +131,7 @@ def test_checkpoint_scores_the_readmes_paper_hall_number():
     from uav_torchrl.evaluation import evaluate_policy
     from uav_torchrl.policies import load_policy
 
-    row = next(line for line in README.splitlines() if line.startswith("| navigator (ours), the shipped checkpoint"))
+    row = next(line for line in README.splitlines() if line.startswith("| navigator (ours, per-UAV DQN), the shipped checkpoint"))
     mean, half_width = map(float, re.search(r"([\d.]+) ± ([\d.]+)", row).groups())
     ckpt = torch.load(CHECKPOINT, map_location="cpu", weights_only=True)
     config = UAVEnvConfig(**ckpt["env_config"]).replace(**ckpt["cfg"]["eval"]["env"])
