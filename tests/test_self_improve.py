@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -67,8 +69,12 @@ def test_collect_plays_the_winners_and_learn_puts_a_winner_first(tmp_path):
     with torch.no_grad():
         after_nll, after_list = winner_losses(actor, one)
     assert after_nll < before_nll - 0.1 and after_list < before_list - 0.1  # the winner rose among them
-    state = learner.state()
-    learner.restore({"model": actor.state_dict(), "learner": state})
+    state = copy.deepcopy(learner.state())  # as a checkpoint holds it: not the live tensors
+    trained = {k: v.clone() for k, v in actor.state_dict().items()}
+    for p in actor.parameters():  # restore puts the saved network back
+        p.data.zero_()
+    learner.restore(state)
+    assert all(torch.equal(actor.state_dict()[k], v) for k, v in trained.items())
     learner.close()
 
 

@@ -33,8 +33,7 @@ from uav_torchrl.envs.uav_env import fresh_episode
 from uav_torchrl.models.builders import make_actor, make_qnet, model_name, navigator_shapes
 from uav_torchrl.models.ec3 import make_ec3_actor
 from uav_torchrl.models.team import fresh_team_actor, make_team_actor, team_settings
-from uav_torchrl.envs.streams import mix64
-from uav_torchrl.search import Rollouts, candidates, check_search, roll_out
+from uav_torchrl.search import Rollouts, check_search, search_step
 
 EC3_ALGORITHM = "drl_ec3"  # a DRL-EC3 checkpoint's "algorithm" entry
 # env fields the DRL-EC3 actor's shapes and meaning depend on (grid_size: the JSAC state has a score per zone)
@@ -238,14 +237,10 @@ class SearchPolicy(GoalPolicy):
         b, m = sub.batch_size[0], self.num_candidates
         if bool((self.tracker.steps != self.tracker.steps[0]).any()):
             raise ValueError("SearchPolicy: the scenarios of a batch must be at the same slot of their episodes")
-        goals = candidates(self.goal_policy, sub, m, self.temperature, self._rng)  # [B, M, K]
-        index = torch.arange(b, device=goals.device).repeat_interleave(m)
-        key = mix64(torch.randint(0, 2**62, (b,), generator=self._rng)).to(goals.device)
-        env, tracker = self.rollouts.copy_in(self.tracker, td, index, key[index])
-        start = float(tracker.steps[0])
-        scores = roll_out(env, tracker, goals.reshape(b * m, -1), self.goal_policy, self.decision_every,
-                          self.continuation, self.horizon, self.replans).reshape(b, m)
+        goals, scores, slots = search_step(self.goal_policy, self.rollouts, self.tracker, sub, td, m, self.temperature,
+                                           self._rng, self.decision_every, self.continuation, self.horizon,
+                                           self.replans)
         self.counts["rollouts"] += b * m
-        self.counts["rollout_slots"] += b * m * int(float(tracker.steps[0]) - start)
+        self.counts["rollout_slots"] += b * m * slots
         self.last_scores, self.last_candidates = scores, goals
         return goals[torch.arange(b, device=goals.device), scores.argmax(-1)]

@@ -172,3 +172,20 @@ class Rollouts:
         copy = TeamTracker(self.grid, index.numel(), pos.shape[1], pos.device, torch.Generator().manual_seed(0))
         copy.copy_from(tracker, index)
         return env, copy
+
+
+def search_step(actor, rollouts: Rollouts, tracker: TeamTracker, sub, td, num_candidates: int, temperature: float,
+                generator: torch.Generator, decision_every: int, continuation: str = "hold",
+                horizon: int | None = None, replans: int | None = None) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """One searched decision of B scenarios: (candidates [B, M, K], their rollout scores [B, M], the
+    slots each rollout flew). ``sub``: the actor's inputs; ``td``: the env's slot (positions,
+    distances, plan); ``tracker``: the real scenarios' records. The candidates' draws, then one fresh
+    random stream per real scenario, come from ``generator``."""
+    b, m = sub.batch_size[0], num_candidates
+    goals = candidates(actor, sub, m, temperature, generator)  # [B, M, K]
+    index = torch.arange(b, device=goals.device).repeat_interleave(m)
+    key = mix64(torch.randint(0, 2**62, (b,), generator=generator)).to(goals.device)
+    env, copy = rollouts.copy_in(tracker, td, index, key[index])
+    start = float(copy.steps[0])
+    scores = roll_out(env, copy, goals.reshape(b * m, -1), actor, decision_every, continuation, horizon, replans)
+    return goals, scores.reshape(b, m), int(float(copy.steps[0]) - start)

@@ -19,8 +19,7 @@ saved (hundreds of MB at K = 32): a resumed run refills it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -28,33 +27,15 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler
 
-from uav_torchrl.algorithms.base import check_section
-from uav_torchrl.algorithms.team import TEAM_KEYS, TRACKER_FIELDS, TeamLearner, make_team_optimizer
+from uav_torchrl.algorithms.base import check_section, config_schema, non_negative, positive_int
+from uav_torchrl.algorithms.team import TEAM_KEYS, TeamLearner, make_team_optimizer
 from uav_torchrl.envs.goals import GOAL_KEY
-from uav_torchrl.envs.streams import mix64
 from uav_torchrl.models.team import fresh_team_actor
 from uav_torchrl.policies import team_policy
-from uav_torchrl.search import Rollouts, candidates, check_search, roll_out
+from uav_torchrl.search import Rollouts, check_search, search_step
 
 DIST_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask"),
              ("agents", "current_goal"), ("agents", "rank"), "team_window"]
-
-
-@dataclass
-class SelfImproveLossConfig:
-    """configs/loss/self_improve.yaml."""
-
-    name: str = "self_improve"
-    candidates: int = 16
-    temperature: float = 0.1
-    continuation: str = "hold"
-    replans: Optional[int] = None
-    horizon: Optional[int] = None
-    buffer_decisions: int = 320
-    minibatch_size: int = 8
-    updates_per_batch: int = 8
-    rank_coef: float = 1.0
-    margin: float = 0.0
 
 
 def winner_losses(actor, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -87,18 +68,15 @@ class SelfImprove(TeamLearner):
     @staticmethod
     def validate(cfg: DictConfig) -> None:
         TeamLearner.validate(cfg)
-        check_section(cfg, "loss", SelfImproveLossConfig)
+        check_section(cfg, "loss", config_schema("loss/self_improve.yaml"))
         o = cfg.loss
         check_search(o.candidates, o.temperature, o.continuation, o.horizon, o.replans)
         if o.candidates < 2:
             raise ValueError(f"loss.candidates={o.candidates}: self-improvement needs at least 2 candidates per decision")
         for key in ("buffer_decisions", "minibatch_size", "updates_per_batch"):
-            if not isinstance(o[key], int) or o[key] < 1:
-                raise ValueError(f"loss.{key}={o[key]!r}: must be an integer >= 1")
-        if not float(o.rank_coef) >= 0:
-            raise ValueError(f"loss.rank_coef={o.rank_coef!r}: must be >= 0")
-        if not float(o.margin) >= 0:
-            raise ValueError(f"loss.margin={o.margin!r}: must be >= 0 (coverage score)")
+            positive_int(f"loss.{key}", o[key])
+        for key in ("rank_coef", "margin"):  # margin: in coverage score
+            non_negative(f"loss.{key}", o[key])
 
     def __init__(self, cfg: DictConfig, run_dir: str) -> None:
         self.setup(cfg, run_dir)
@@ -119,14 +97,10 @@ class SelfImprove(TeamLearner):
 
     def search(self, td: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
         """(candidates [B, M, K], scores [B, M]) of the decision env's current decision."""
-        o, b = self.opts, td.batch_size[0]
-        m = int(o["candidates"])
-        goals = candidates(self.actor, td.select(*DIST_KEYS).clone(False), m, float(o["temperature"]), self._rng)
-        index = torch.arange(b).repeat_interleave(m)
-        key = mix64(torch.randint(0, 2**62, (b,), generator=self._rng))
-        env, tracker = self.rollouts.copy_in(self.transform.tracker, td, index, key[index])
-        scores = roll_out(env, tracker, goals.reshape(b * m, -1), self.actor, self.every,
-                          o["continuation"], o["horizon"], o["replans"]).reshape(b, m)
+        o = self.opts
+        goals, scores, _ = search_step(self.actor, self.rollouts, self.transform.tracker, td.select(*DIST_KEYS).clone(False),
+                                       td, int(o["candidates"]), float(o["temperature"]), self._rng, self.every,
+                                       o["continuation"], o["horizon"], o["replans"])
         return goals, scores
 
     @torch.no_grad()
@@ -172,19 +146,18 @@ class SelfImprove(TeamLearner):
                 "train/episode_coverage_score": self._last_score}
 
     def state(self) -> dict[str, Any]:
-        goals = self.transform
+        """The network, the optimiser and the random streams (each batch starts from a reset: the
+        env's and tracker's state beyond their streams is not needed)."""
         return {"model": self.actor.state_dict(), "optimizer": self.optimizer.state_dict(),
-                "search_rng": self._rng.get_state(), "goal_rng": goals._rng.get_state(),
-                "env_rng": self.env.base_env._generator.get_state(),
-                "tracker": {f: getattr(goals.tracker, f).clone() for f in TRACKER_FIELDS}}
+                "search_rng": self._rng.get_state(), "goal_rng": self.transform._rng.get_state(),
+                "env_rng": self.env.base_env._generator.get_state()}
 
     def restore(self, ckpt: dict[str, Any]) -> None:
         self.actor.load_state_dict(ckpt["model"])
-        if "optimizer" in ckpt:
-            self.optimizer.load_state_dict(ckpt["optimizer"])
-            self._rng.set_state(ckpt["search_rng"])
-            self.transform._rng.set_state(ckpt["goal_rng"])
-            self.env.base_env._generator.set_state(ckpt["env_rng"])
+        self.optimizer.load_state_dict(ckpt["optimizer"])
+        self._rng.set_state(ckpt["search_rng"])
+        self.transform._rng.set_state(ckpt["goal_rng"])
+        self.env.base_env._generator.set_state(ckpt["env_rng"])
 
     def close(self) -> None:
         """Nothing to shut down: the decision env is stepped in this process."""
