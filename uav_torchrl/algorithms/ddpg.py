@@ -11,7 +11,6 @@ recipes/ddpg_ec3_train.py).
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import torch
@@ -23,11 +22,11 @@ from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import DDPGLoss, SoftUpdate
 
 from uav_torchrl.algorithms import parts as P
-from uav_torchrl.algorithms.base import Learner, check_section, checkpoint_dir, config_schema, positive_int, positive_number
+from uav_torchrl.algorithms.base import Learner, check_section, config_schema, positive_int, positive_number
 from uav_torchrl.checkpoint import load_checkpoint
 from uav_torchrl.models.ec3 import ACTION_KEY, make_ec3_actor, make_ec3_critic, wrap_action
 from uav_torchrl.policies import EC3_ALGORITHM
-from uav_torchrl.algorithms.replay_io import FILENAME as REPLAY_FILE, load_replay_buffer, save_replay_buffer
+from uav_torchrl.algorithms.replay_io import load_run_buffer, save_run_buffer
 
 REWARD_KEY = "ec3_reward"  # per-UAV mean of ("agents", "reward"): the team term minus the crash share
 BUFFER_KEYS = ["state", ("agents", "action"), ("next", "state"), ("next", REWARD_KEY), ("next", "done"),
@@ -167,15 +166,11 @@ class DDPG(Learner):
         return metrics
 
     def state(self) -> dict[str, Any]:
-        """The compact replay buffer first (replay_io); checkpoint.pt names its frames."""
-        buffer_file = None
-        if len(self.rb):
-            save_replay_buffer(self.rb, os.path.join(self.run_dir, REPLAY_FILE), self.frames)
-            buffer_file = REPLAY_FILE
+        """The networks, optimizers, noise, collector and env, and the compact replay buffer's file."""
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "loss": self.loss.state_dict(),
                 "actor_optimizer": self.actor_optim.state_dict(), "critic_optimizer": self.critic_optim.state_dict(),
                 "noise": self.noise.state_dict(), "collector_state": P.collector_state(self.collector, self.env),
-                "buffer_file": buffer_file}
+                "buffer_file": save_run_buffer(self.rb, self.run_dir, self.frames)}
 
     def restore(self, ckpt: dict[str, Any]) -> None:
         self.frames = ckpt["frames"]
@@ -186,8 +181,7 @@ class DDPG(Learner):
         self.critic_optim.load_state_dict(ckpt["critic_optimizer"])
         self.noise.load_state_dict(ckpt["noise"])
         P.restore_collector_state(self.collector, self.env, ckpt["collector_state"])
-        if ckpt.get("buffer_file"):
-            load_replay_buffer(self.rb, os.path.join(checkpoint_dir(self.cfg.resume), ckpt["buffer_file"]), ckpt["frames"])
+        load_run_buffer(self.rb, self.cfg.resume, ckpt)
 
     def close(self) -> None:
         super().close()

@@ -23,9 +23,9 @@ from torchrl._utils import timeit
 from torchrl.objectives import SoftUpdate
 
 from uav_torchrl.algorithms import parts as P
-from uav_torchrl.algorithms.base import Learner, check_section, checkpoint_dir, config_schema, positive_int, positive_number
+from uav_torchrl.algorithms.base import Learner, check_section, config_schema, positive_int, positive_number
 from uav_torchrl.algorithms.replay import replay_transforms
-from uav_torchrl.algorithms.replay_io import FILENAME as REPLAY_FILE, load_replay_buffer, save_replay_buffer
+from uav_torchrl.algorithms.replay_io import load_run_buffer, save_run_buffer
 from uav_torchrl.models.builders import action_mask_key, make_actor, make_qnet, model_name, model_record
 from uav_torchrl.objectives import get_loss_entry, make_loss
 
@@ -211,13 +211,11 @@ class DQN(Learner):
         """The full run state, the replay buffer included: memmap dumps (buffer.on_disk=true) or the
         compact replay_buffer.pt of replay_io, written before checkpoint.pt (which names its frames)."""
         buffer_dir, buffer_file = None, None
-        frames = len(self.rb)
-        if self.cfg.buffer.on_disk and frames:
+        if self.cfg.buffer.on_disk and len(self.rb):
             buffer_dir = os.path.join(self.run_dir, "replay_buffer")
             self.rb.dumps(buffer_dir)
-        elif not self.cfg.buffer.on_disk and frames:
-            save_replay_buffer(self.rb, os.path.join(self.run_dir, REPLAY_FILE), self.frames)
-            buffer_file = REPLAY_FILE
+        elif not self.cfg.buffer.on_disk:
+            buffer_file = save_run_buffer(self.rb, self.run_dir, self.frames)
         return {
             "model": self.qnet.state_dict(), "loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict(),
             "egreedy": self.egreedy.state_dict(),
@@ -239,7 +237,7 @@ class DQN(Learner):
         if ckpt.get("buffer_dir") and os.path.isdir(ckpt["buffer_dir"]):
             self.rb.loads(ckpt["buffer_dir"])
         elif ckpt.get("buffer_file"):  # the compact in-memory buffer file of replay_io
-            load_replay_buffer(self.rb, os.path.join(checkpoint_dir(self.cfg.resume), ckpt["buffer_file"]), ckpt["frames"])
+            load_run_buffer(self.rb, self.cfg.resume, ckpt)
 
     def run_info(self) -> dict[str, Any]:
         return {"buffer_bytes_per_frame": buffer_bytes_per_frame(self.rb)}

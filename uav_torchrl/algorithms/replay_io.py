@@ -21,6 +21,8 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
+from uav_torchrl.algorithms.base import checkpoint_dir
+
 FILENAME = "replay_buffer.pt"
 _BITS = {torch.float32: torch.int32, torch.float64: torch.int64, torch.float16: torch.int16}
 _CHUNK_ROWS = 2048  # rows hashed or compared at once (bounds the temporary int64 copy)
@@ -266,3 +268,16 @@ def load_replay_buffer(rb, path: str, frames: int) -> None:
         sampler._max_priority = (None if value is None else torch.tensor(value, device=device),
                                  None if index is None else torch.tensor(index, device=device))
         sampler._alpha, sampler._beta, sampler._eps = s["alpha"], s["beta"], s["eps"]
+
+
+def save_run_buffer(rb, run_dir: str, frames: int) -> str:
+    """``save_replay_buffer`` into run_dir/replay_buffer.pt; returns the file name checkpoint.pt
+    records (written first: checkpoint.pt names its frames)."""
+    save_replay_buffer(rb, os.path.join(run_dir, FILENAME), frames)
+    return FILENAME
+
+
+def load_run_buffer(rb, resume: str, ckpt: dict[str, Any]) -> None:
+    """Refill ``rb`` from the buffer file that ``ckpt`` (the checkpoint of ``resume=``, a run folder
+    or its checkpoint.pt) names, checked against its frames."""
+    load_replay_buffer(rb, os.path.join(checkpoint_dir(resume), ckpt["buffer_file"]), ckpt["frames"])
