@@ -28,9 +28,8 @@ import re
 from pathlib import Path
 from typing import Any, ClassVar
 
-import yaml
-
 import torch
+import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 

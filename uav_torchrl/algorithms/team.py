@@ -1,4 +1,4 @@
-"""What the team navigator's learners (mappo.py, goal_dqn.py) share: the checks of model=team, the
+"""What the team navigator's learners (mappo.py, goal_dqn.py, self_improve.py) share: the checks of model=team, the
 decision env and its collector, the greedy policy on the plain env, the credit of each UAV.
 
 Frames are scenario-slots, as for every learner: one decision is ``model.decision_every`` frames.
