@@ -8,9 +8,9 @@ learner does not read is refused in one line that names it (not ignored).
 
 from __future__ import annotations
 
-from typing import Any
-
 from omegaconf import DictConfig, OmegaConf, open_dict
+
+from uav_torchrl.training.phases import dotted, override_keys
 
 # what the runner itself reads (training/runner.py, phases.py), for every learner
 COMMON_KEYS = ("seed", "device", "num_threads", "resume", "env", "eval", "checkpoint", "logger", "loss.name",
@@ -21,18 +21,6 @@ COMMON_KEYS = ("seed", "device", "num_threads", "resume", "env", "eval", "checkp
 def _covered(key: str, allowed: tuple[str, ...]) -> bool:
     """Whether dotted ``key`` lies inside an allowed prefix (or is a section holding one)."""
     return any(key == p or key.startswith(p + ".") or p.startswith(key + ".") for p in allowed)
-
-
-def _leaves(tree: Any, prefix: str = "") -> list[str]:
-    if not isinstance(tree, dict) or not tree:
-        return [prefix]
-    return [leaf for k, v in tree.items() for leaf in _leaves(v, f"{prefix}.{k}" if prefix else str(k))]
-
-
-def override_keys(overrides: list[str]) -> list[str]:
-    """The keys of Hydra override strings ("+a.b=1" -> "a.b"), Hydra's own left out."""
-    keys = (o.lstrip("~+").split("=", 1)[0] for o in overrides)
-    return [k for k in keys if not (k == "hydra" or k.startswith("hydra."))]
 
 
 def check_config_keys(cfg: DictConfig, learner_cls, command_line: list[str]) -> None:
@@ -47,7 +35,7 @@ def check_config_keys(cfg: DictConfig, learner_cls, command_line: list[str]) -> 
                              "remove it from the command line")
     tree = OmegaConf.to_container(cfg, resolve=False)
     with open_dict(cfg):
-        for leaf in _leaves(tree):
+        for leaf in dotted(tree):
             if not _covered(leaf, allowed):
                 *parents, last = leaf.split(".")
                 node = OmegaConf.select(cfg, ".".join(parents)) if parents else cfg

@@ -171,14 +171,20 @@ RESUME_MAY_CHANGE = ("logger", "eval", "checkpoint", "collector.total_frames", "
                      "num_threads", "resume")
 
 
-def _dotted(tree: Any, prefix: str = "") -> dict[str, Any]:
+def dotted(tree: Any, prefix: str = "") -> dict[str, Any]:
     """{"a.b": leaf} of a nested dict (lists are leaves)."""
     if not isinstance(tree, dict):
         return {prefix: tree}
     out: dict[str, Any] = {}
     for k, v in tree.items():
-        out.update(_dotted(v, f"{prefix}.{k}" if prefix else str(k)))
+        out.update(dotted(v, f"{prefix}.{k}" if prefix else str(k)))
     return out
+
+
+def override_keys(overrides: list[str]) -> list[str]:
+    """The keys of Hydra override strings ("+a.b=1" -> "a.b"), Hydra's own left out."""
+    keys = (o.lstrip("~+").split("=", 1)[0] for o in overrides)
+    return [k for k in keys if not (k == "hydra" or k.startswith("hydra."))]
 
 
 def _may_change(key: str) -> bool:
@@ -188,7 +194,7 @@ def _may_change(key: str) -> bool:
 def check_resume_config(cfg: DictConfig, saved: dict, path: str) -> None:
     """One-line ValueError listing every setting that differs from the checkpoint's run config
     (except those in RESUME_MAY_CHANGE; a setting the checkpoint's code did not have yet is not compared)."""
-    now, before = _dotted(OmegaConf.to_container(cfg, resolve=True)), _dotted(saved)
+    now, before = dotted(OmegaConf.to_container(cfg, resolve=True)), dotted(saved)
     keys = sorted(k for k in before if not _may_change(k) and now.get(k) != before[k])
     if keys:
         detail = "; ".join(f"{k}: checkpoint {before.get(k)!r} vs now {now.get(k)!r}" for k in keys)
@@ -207,15 +213,12 @@ def resume_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
         saved = OmegaConf.merge(cfg, saved)
     with open_dict(saved):
         saved.resume = path
-        for override in overrides:
-            key = override.lstrip("~+").split("=", 1)[0]
-            if key.startswith("hydra.") or key == "hydra" or not _may_change(key):
-                continue
-            OmegaConf.update(saved, key, OmegaConf.select(cfg, key), merge=False, force_add=True)
-    given = {o.lstrip("~+").split("=", 1)[0] for o in overrides}
-    fixed = [k for k in given if not k.startswith("hydra") and not _may_change(k)]
-    now = _dotted(OmegaConf.to_container(cfg, resolve=True))
-    before = _dotted(OmegaConf.to_container(saved, resolve=True))
+        for key in override_keys(overrides):
+            if _may_change(key):
+                OmegaConf.update(saved, key, OmegaConf.select(cfg, key), merge=False, force_add=True)
+    fixed = [k for k in set(override_keys(overrides)) if not _may_change(k)]
+    now = dotted(OmegaConf.to_container(cfg, resolve=True))
+    before = dotted(OmegaConf.to_container(saved, resolve=True))
     keys = sorted(k for k in set(now) | set(before)
                   if any(k == f or k.startswith(f + ".") for f in fixed) and now.get(k) != before.get(k))
     if keys:
