@@ -113,6 +113,15 @@ def test_map_wall_channel_and_zone_graph_are_per_scenario():
     assert geo.tolist() == pytest.approx([15 * 500.0 / 32, 500.0 / 32])
 
 
+def test_plan_graph_is_that_plans_own_graph():
+    graph = env_zone_graph(hand_env())
+    west, east = 12 * 32 + 15, 12 * 32 + 16  # either side of plan A's wall x = 250 at y = 195 m
+    a, b = graph.plan_graph(0), graph.plan_graph(1)
+    assert not a.stacked and not b.stacked
+    assert a.hops[west, east].item() == 15 and b.hops[west, east].item() == 1  # round the wall / neighbours
+    assert a.walls_m.tolist() == PLAN_A.walls_m.tolist() and b.walls_m.tolist() == PLAN_B.walls_m.tolist()  # no padding
+
+
 def test_bad_plan_index_refused():
     env = hand_env()
     with pytest.raises(ValueError, match="scenario 1 asks for plan 5"):
@@ -193,10 +202,10 @@ def test_batched_walls_with_nan_padding_against_hand_geometry():
         assert hit[b].tolist() == expected.tolist()
 
 
-@pytest.mark.parametrize("name", ["greedy", "lloyd", "frontier", "evolutionary"])
+@pytest.mark.parametrize("name", ["greedy", "lloyd", "frontier", "evolutionary", "milp"])
 def test_baselines_never_crash_on_generated_plans(name):
     env = UAVNavigationEnv(num_envs=3, num_uavs=4, floorplan="generated", plan_pool_size=3, seed=5, episode_steps=30)
-    options = {"population": 8, "generations": 3} if name == "evolutionary" else {}
+    options = {"evolutionary": {"population": 8, "generations": 3}, "milp": {"time_limit_s": 2.0, "link_draws": 1}}.get(name, {})
     rollout = env.rollout(30, make_baseline(name, env, **options))
     assert not rollout["next", "agents", "crashed"].any()
     if name != "greedy":  # (SINR ascent may rightly stay near the base stations)

@@ -36,7 +36,7 @@ from uav_torchrl.baselines.common import (
     zone_link_probability,
 )
 from uav_torchrl.baselines.evolutionary import evolve_targets
-from uav_torchrl.baselines.policies import BaselinePolicy, fresh_episode
+from uav_torchrl.baselines.policies import PLAN_KEY, BaselinePolicy, fresh_episode
 from uav_torchrl.envs import UAVEnvConfig
 
 
@@ -276,18 +276,20 @@ def navigate_to_points(position_m: torch.Tensor, target_m: torch.Tensor, graph: 
 
     zone = graph.zone_index(target_m)
     far = navigate(position_m, zone, graph, config)
-    cand, legal = move_candidates(position_m, config, graph.walls_m)
+    cand, legal = move_candidates(position_m, config, graph.scenario_walls)
     gap = (cand - target_m[..., None, :]).abs()
     dist = gap.sum(-1) if config.num_actions == 5 else torch.linalg.vector_norm(gap, dim=-1)
     near = descend(dist, legal)
     close = ((position_m - target_m).abs() <= 1.5 * graph.zone_m).all(-1)
-    sight = ~crosses_walls(position_m, target_m, graph.walls_m)
+    sight = ~crosses_walls(position_m, target_m, graph.scenario_walls)
     return torch.where(close & sight, near, far)
 
 
 class MilpPolicy(BaselinePolicy):
     """Plans with ``plan_targets`` at the first slot of every episode (one MILP per fresh scenario),
     then flies each UAV along a wall-free shortest path to its target zone's centre and hovers there.
+
+    On generated plans each scenario is planned on its own plan's graph (``ZoneGraph.plan_graph``).
 
     Options: time_limit_s (planning time per episode, default 60 s), rounds, link_margin_db,
     mip_rel_gap. ``last_plan`` holds the details of the last scenario planned.
@@ -329,13 +331,15 @@ class MilpPolicy(BaselinePolicy):
         if self.targets is None or self.targets.shape[0] != b:
             self.targets = position_m.clone()
             plan = torch.ones_like(plan)
+        plans = td.get(PLAN_KEY).cpu() if self.graph.stacked else None
         for i in torch.nonzero(plan)[:, 0].tolist():
             start = position_m[i].cpu()
+            graph = self.cpu_graph if plans is None else self.cpu_graph.plan_graph(int(plans[i]))
             warm = None
             if self.warm_start:  # the breeder GA's placement (same settings as the evolutionary baseline)
-                genes, _ = evolve_targets(start[None], self.cpu_graph, self.config, self.generator)
-                warm = self.cpu_graph.centres_m[self.cpu_graph.zone_index(genes[0])]
-            targets, self.last_plan = plan_targets(start, self.cpu_graph, self.config, warm_start=warm, **self.options)
+                genes, _ = evolve_targets(start[None], graph, self.config, self.generator)
+                warm = graph.centres_m[graph.zone_index(genes[0])]
+            targets, self.last_plan = plan_targets(start, graph, self.config, warm_start=warm, **self.options)
             self.plans.append(self.last_plan)
             self.targets[i] = targets.to(self.targets.device)
-        return navigate_to_points(position_m, self.targets, self.graph, self.config)
+        return navigate_to_points(position_m, self.targets, self.scenario_graph(td), self.config)

@@ -81,6 +81,16 @@ class ZoneGraph:
         plan = self.plan.reshape(self.plan.shape[0], *([1] * (zone.dim() - 1))).expand_as(zone)
         return (plan, zone)
 
+    def plan_graph(self, plan: int) -> "ZoneGraph":
+        """Plan ``plan``'s own (unstacked) graph of a stacked graph, its walls without the NaN padding
+        (a fixed-plan graph is returned as is)."""
+        if not self.stacked:
+            return self
+        walls = self.walls_m[plan]
+        walls = walls[~torch.isnan(walls).any(-1)]
+        return ZoneGraph(self.grid_size, self.zone_m, self.centres_m, self.neighbours[plan], self.hops[plan],
+                         self.cover[plan], self.cover_window[plan], walls)
+
     @property
     def scenario_walls(self) -> torch.Tensor:
         """Walls [W, 4], or [B, W, 4] (each scenario's plan, NaN-padded) for a bound stacked graph."""
