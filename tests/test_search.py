@@ -134,3 +134,18 @@ def test_streams_select_copies():
     t = s.select(torch.tensor([2, 2]))
     s.uniform((3, 4))
     assert torch.equal(t.counter, torch.zeros(2, dtype=torch.long))
+
+
+@pytest.mark.parametrize("search", [1, 4])
+def test_team_policy_built_for_one_pool_flies_another_pools_plans(search):
+    """Generated halls: the pool of plans follows the env's seed. A policy built on the validation
+    seeds' pool and evaluated on other seeds (the final evaluation of a run) must fly those seeds'
+    walls: legal moves of the right plan never crash, the wrong plan's goals and walls do."""
+    from uav_torchrl.evaluation import evaluate_policy
+
+    config = CONFIG.replace(floorplan="generated", plan_pool_size=4, num_uavs=8, episode_steps=30)
+    template = UAVNavigationEnv(config, seed=400000)
+    policy = SearchPolicy(_actor(), template, 10, 4, num_candidates=search)
+    result = evaluate_policy(policy, config, [200000, 200001])
+    assert result["mean"]["crash_rate"] == 0.0
+    assert policy.pool_seeds == UAVNavigationEnv(config, seed=200000).pool.seeds != template.pool.seeds

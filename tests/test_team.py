@@ -265,12 +265,15 @@ def test_planner_cells_are_distinct_and_nearest():
     assert grid.cell_zone[cells[0, 1]] in (1 * g + 3, 3 * g + 1)  # two hops away, the nearest free cells
 
 
-def test_mappo_smoke_trains_evaluates_and_loads(tmp_path, tiny_team_config):
-    """Smoke test: the shipped command with loss=mappo runs end to end; load_policy flies the checkpoint."""
+@pytest.mark.parametrize("planner", ["greedy", "milp"])
+def test_mappo_smoke_trains_evaluates_and_loads(tmp_path, tiny_team_config, planner):
+    """Smoke test: the shipped command with loss=mappo (and a warm start) runs end to end; load_policy
+    flies the checkpoint."""
     from uav_torchrl.policies import load_policy
     from uav_torchrl.training import train
 
-    cfg = tiny_team_config("warm_start.decisions=4", "warm_start.epochs=1", "loss.minibatch_size=4")
+    cfg = tiny_team_config("warm_start.decisions=4", "warm_start.epochs=1", "loss.minibatch_size=4",
+                           f"warm_start.planner={planner}", "warm_start.milp_time_limit_s=1.0")
     metrics = train(cfg, str(tmp_path), progress=False)
     assert metrics["frames"] == 80 and metrics["crash_rate"] == 0.0
     policy = load_policy(str(tmp_path / "checkpoint.pt"), UAVNavigationEnv(small(num_uavs=3)))

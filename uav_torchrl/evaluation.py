@@ -208,7 +208,7 @@ def evaluate_policy(
     policy from ``load_policy``: a DQN, the navigator, the team navigator); it must accept a batch
     of one scenario. It runs under
     ``ExplorationType.DETERMINISTIC`` and ``torch.no_grad``; if it has ``set_seed(seed)`` that
-    is called before each episode. Each seed gets its own environment ``UAVNavigationEnv(config,
+    is called before each episode, and ``bind_env(env)`` once with the env it flies. Each seed gets its own environment ``UAVNavigationEnv(config,
     num_envs=1, seed=seed)``, so a seed's scenario is the same however many seeds are evaluated.
 
     Returns ``{"seeds": [...], "per_seed": {metric: [value per seed]}, "mean": {metric: mean},
@@ -223,6 +223,8 @@ def evaluate_policy(
     if not seeds:
         raise ValueError("evaluate_policy needs at least one seed")
     env = UAVNavigationEnv(config, num_envs=1, device=device, seed=seeds[0])
+    if hasattr(policy, "bind_env"):  # a policy that holds per-env data (the team navigator's goal grid)
+        policy.bind_env(env)
     per_seed: dict[str, list[float]] = {name: [] for name in METRICS}
     for seed in seeds:
         result = seeded_episode(policy, env, seed)

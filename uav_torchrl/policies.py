@@ -171,7 +171,9 @@ class GoalPolicy(TensorDictModuleBase):
         super().__init__()
         self.goal_policy = goal_policy
         self.decision_every = int(decision_every)
+        self.cell_stride = cell_stride
         self.grid = goal_grid(env, cell_stride)
+        self.pool_seeds = env.pool.seeds if env.generated else None
         self.config = env.config
         self.tracker: TeamTracker | None = None
         self._rng = torch.Generator(device=env.device)
@@ -182,6 +184,15 @@ class GoalPolicy(TensorDictModuleBase):
         is the same whatever ran before it (evaluation reseeds every episode)."""
         self._rng.manual_seed(int(seed))
         self.tracker = None
+
+    def bind_env(self, env) -> None:
+        """Fly ``env`` (evaluate_policy calls this): with generated plans the goal grid is rebuilt
+        when the env's pool of plans is not the one the policy was built for (the pool follows the
+        env's seed, so a policy built for the validation seeds would fly other seeds' plans blind)."""
+        if env.generated and env.pool.seeds != self.pool_seeds:
+            self.grid = goal_grid(env, self.cell_stride)
+            self.pool_seeds = env.pool.seeds
+            self.tracker = None
 
     def choose(self, sub: TensorDictBase, td: TensorDictBase) -> torch.Tensor:
         """The joint goals [B, K] long for the team observation ``sub`` (``td``: the env's slot); a
@@ -230,6 +241,13 @@ class SearchPolicy(GoalPolicy):
         self.last_scores: torch.Tensor | None = None  # [B, M] of the last decision (for inspection)
         self.last_candidates: torch.Tensor | None = None  # [B, M, K]
         self.counts = {"rollouts": 0, "rollout_slots": 0}  # candidates rolled out, scenario-slots simulated
+
+    def bind_env(self, env) -> None:
+        """GoalPolicy.bind_env, and the rollouts follow the new grid and pool."""
+        pool = self.pool_seeds
+        super().bind_env(env)
+        if self.pool_seeds != pool:
+            self.rollouts = Rollouts(env.config, self.grid, env)
 
     def choose(self, sub, td) -> torch.Tensor:
         if self.num_candidates == 1:

@@ -7,7 +7,10 @@ Two teachers plan a target per UAV from the take-off positions:
   it plans in a fraction of a second;
 - "ga": the breeder GA (``baselines.evolutionary.evolve_targets``), its targets snapped to the
   nearest target cell by flight distance (``planner_cells``; a cell another UAV already holds goes
-  to the next nearest free one).
+  to the next nearest free one);
+- "milp": the MILP planner (``baselines.milp.plan_targets``, GA warm start, ``milp_time_limit_s``
+  per scenario on the scenario's own plan), snapped the same way. Stronger than the decoder's own
+  rule on the paper hall (0.393 against 0.385), and slow: tens of seconds per labelled episode.
 ``imitation_data`` flies those goals through ``GoalActions`` and records the team observation of
 the first decisions with the teacher's cell as the label; ``imitate`` fits the actor to them by
 maximum likelihood under the same one-after-another decoding the policy uses (teacher forcing:
@@ -72,22 +75,46 @@ def planner_cells(target_zone: torch.Tensor, grid: GoalGrid, plan_index: torch.T
     return cells
 
 
-PLANNERS = ("greedy", "ga")
+PLANNERS = ("greedy", "ga", "milp")
+
+
+def milp_targets(start_m: torch.Tensor, graph, config, generator: torch.Generator, time_limit_s: float,
+                 link_weight: torch.Tensor | None) -> torch.Tensor:
+    """The MILP planner's target zones [B, K] long for starts [B, K, 2], one plan per scenario on
+    its own plan's graph (``graph`` stacked and bound, or a fixed plan's)."""
+    from uav_torchrl.baselines.milp import plan_targets
+
+    zones = []
+    for b in range(start_m.shape[0]):
+        own = graph.plan_graph(int(graph.plan[b])) if graph.stacked else graph
+        own = own.to("cpu")
+        start = start_m[b].cpu()
+        genes, _ = evolve_targets(start[None], own, config, generator)
+        warm = own.centres_m[own.zone_index(genes[0])]
+        targets, _ = plan_targets(start, own, config, time_limit_s=time_limit_s, warm_start=warm, link_weight=link_weight)
+        zones.append(own.zone_index(targets))
+    return torch.stack(zones).to(start_m.device)
 
 
 @torch.no_grad()
 def imitation_data(env, num_decisions: int, generator: torch.Generator, progress: bool = False,
-                   per_episode: int = 3, planner: str = "greedy") -> TensorDict:
+                   per_episode: int = 3, planner: str = "greedy", milp_time_limit_s: float = 20.0) -> TensorDict:
     """Fly a planner's goals in a TransformedEnv(UAVNavigationEnv, GoalActions) for ``num_decisions``
     decisions, the first ``per_episode`` decisions of fresh episodes (the plan at take-off, then
     keeping it): [N] TensorDict of the actor's inputs with the planner's cell (LABEL_KEY) as the label.
-    planner: "greedy" (``greedy_cells`` in the decision's rank order) or "ga" (the breeder GA, snapped)."""
+    planner: "greedy" (``greedy_cells`` in the decision's rank order), "ga" (the breeder GA, snapped)
+    or "milp" (the MILP planner, ``milp_time_limit_s`` per scenario, snapped)."""
     if planner not in PLANNERS:
         raise ValueError(f"warm_start.planner={planner!r}: allowed values are {', '.join(PLANNERS)}")
     transform = env.transform
     grid = transform.grid
     td = env.reset()
     records, goals = [], None
+    link_weight = None
+    if planner == "milp":
+        from uav_torchrl.envs.link_map import zone_link_probability
+
+        link_weight = zone_link_probability(env.base_env).cpu()
     bar = tqdm(total=num_decisions, desc=f"imitation data ({planner} plans)", unit="decision", disable=not progress)
     while sum(r.batch_size[0] for r in records) < num_decisions:
         if goals is None:
@@ -96,9 +123,12 @@ def imitation_data(env, num_decisions: int, generator: torch.Generator, progress
             start = td.get(("agents", "position_m"))
             if planner == "greedy":
                 goals = greedy_cells(start, grid, td.get(("agents", "rank")), plan)
-            else:
+            elif planner == "ga":
                 genes, _ = evolve_targets(start, graph, grid.config, generator)
                 goals = planner_cells(graph.zone_index(genes), grid, plan)
+            else:
+                zones = milp_targets(start, graph, grid.config, generator, milp_time_limit_s, link_weight)
+                goals = planner_cells(zones, grid, plan)
         td.set(GOAL_KEY, goals)
         td.set(LABEL_KEY, goals)
         records.append(td.select(*TEAM_KEYS, LABEL_KEY).clone())

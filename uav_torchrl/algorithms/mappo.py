@@ -23,9 +23,8 @@ from torchrl.objectives.value import GAE
 
 from uav_torchrl.algorithms.base import check_section, config_schema, non_negative, positive_int
 from uav_torchrl.algorithms.team import TEAM_KEYS, TeamLearner, assign_credit, make_team_optimizer
+from uav_torchrl.algorithms.imitation import PLANNERS
 from uav_torchrl.models.team import make_team_actor, make_team_critic
-
-PLANNERS = ("greedy", "ga")
 
 
 def make_ppo_loss(actor, critic, *, clip_epsilon: float, entropy_coef: float, critic_coef: float, gamma: float,
@@ -107,7 +106,7 @@ class MAPPO(TeamLearner):
         generator = torch.Generator().manual_seed(int(self.cfg.seed))
         started = time.perf_counter()
         data = imitation_data(self.make_env(self.cfg.seed + 7919), int(w.decisions), generator, progress=progress,
-                              planner=planner)
+                              planner=planner, milp_time_limit_s=float(w.get("milp_time_limit_s", 20.0)))
         losses = imitate(self.actor, data, int(w.epochs), int(w.batch_size), float(w.lr), generator, progress=progress)
         self.collector.update_policy_weights_()
         return {"warm_start": {"decisions": int(w.decisions), "planner": planner, "loss_per_epoch": losses,
