@@ -31,7 +31,8 @@ def _cfg(*overrides):
 def test_registered_and_bad_configs_fail_in_one_line():
     assert ALGORITHMS["self_improve"] == "uav_torchrl.algorithms.self_improve:SelfImprove"
     for override, match in (("loss.candidates=1", "at least 2"), ("loss.temperature=0", "temperature"),
-                            ("loss.minibatch_size=0", "minibatch_size"), ("model.name=navigator", "model=team")):
+                            ("loss.minibatch_size=0", "minibatch_size"), ("model.name=navigator", "model=team"),
+                            ("loss.listwise=sum", "listwise")):
         with pytest.raises(ValueError, match=match):
             validate(_cfg(override))
 
@@ -69,6 +70,9 @@ def test_collect_plays_the_winners_and_learn_puts_a_winner_first(tmp_path):
     with torch.no_grad():
         after_nll, after_list = winner_losses(actor, one)
     assert after_nll < before_nll - 0.1 and after_list < before_list - 0.1  # the winner rose among them
+    with torch.no_grad():  # over joint log-probabilities (sums over K = 16 UAVs) the softmax is sharper
+        _, joint_list = winner_losses(actor, one, "joint")
+    assert joint_list < after_list
     state = copy.deepcopy(learner.state())  # as a checkpoint holds it: not the live tensors
     trained = {k: v.clone() for k, v in actor.state_dict().items()}
     for p in actor.parameters():  # restore puts the saved network back

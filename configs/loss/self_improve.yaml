@@ -9,5 +9,7 @@ horizon: null            # decisions per rollout (null: to the episode's end)
 buffer_decisions: 320    # searched decisions kept (TorchRL replay buffer): 16 scenarios x 20 decisions, one batch (not saved in checkpoints: resume is exact while it holds one batch)
 minibatch_size: 8        # decisions per gradient step
 updates_per_batch: 8     # gradient steps per collected batch
+nll_coef: 1.0            # weight of the winner's negative log-probability (per UAV)
 rank_coef: 1.0           # weight of the listwise term (the winner first among the candidates)
+listwise: per_uav        # its softmax over the candidates' log-probabilities per UAV (per_uav) or joint (joint: sharper)
 margin: 0.0              # the greedy candidate stays the target unless the best beats it by more (coverage score)

@@ -34,13 +34,16 @@ from uav_torchrl.models.team import fresh_team_actor
 from uav_torchrl.policies import team_policy
 from uav_torchrl.search import Rollouts, check_search, search_step
 
+LISTWISE = ("per_uav", "joint")
 DIST_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask"),
              ("agents", "current_goal"), ("agents", "rank"), "team_window"]
 
 
-def winner_losses(actor, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
+def winner_losses(actor, batch: TensorDict, listwise: str = "per_uav") -> tuple[torch.Tensor, torch.Tensor]:
     """(the winner's negative joint log-probability per UAV, the listwise cross-entropy) of a minibatch
-    [N] holding the actor's inputs, "candidates" [N, M, K] and "winner" [N] long."""
+    [N] holding the actor's inputs, "candidates" [N, M, K] and "winner" [N] long. The listwise
+    softmax is over the candidates' joint log-probabilities per UAV (``"per_uav"``: the sum / K) or
+    their sums (``"joint"``: the probability of the winner among the candidates under the decoding)."""
     td = actor[0](batch.select(*DIST_KEYS).clone(False))
     n, m, k = batch["candidates"].shape
     index = torch.arange(n, device=td.device).repeat_interleave(m)
@@ -48,7 +51,7 @@ def winner_losses(actor, batch: TensorDict) -> tuple[torch.Tensor, torch.Tensor]
     joint = dist.log_prob(batch["candidates"].reshape(n * m, k)).sum(-1).reshape(n, m) / k  # [N, M]
     winner = batch["winner"].long()
     nll = -joint.gather(1, winner[:, None]).mean()
-    listwise = torch.nn.functional.cross_entropy(joint, winner)
+    listwise = torch.nn.functional.cross_entropy(joint * (k if listwise == "joint" else 1), winner)
     return nll, listwise
 
 
@@ -75,8 +78,10 @@ class SelfImprove(TeamLearner):
             raise ValueError(f"loss.candidates={o.candidates}: self-improvement needs at least 2 candidates per decision")
         for key in ("buffer_decisions", "minibatch_size", "updates_per_batch"):
             positive_int(f"loss.{key}", o[key])
-        for key in ("rank_coef", "margin"):  # margin: in coverage score
+        for key in ("nll_coef", "rank_coef", "margin"):  # margin: in coverage score
             non_negative(f"loss.{key}", o[key])
+        if o.listwise not in LISTWISE:
+            raise ValueError(f"loss.listwise={o.listwise!r}: must be one of {LISTWISE}")
 
     def __init__(self, cfg: DictConfig, run_dir: str) -> None:
         self.setup(cfg, run_dir)
@@ -128,8 +133,8 @@ class SelfImprove(TeamLearner):
         nlls, lists = [], []
         self.actor.train()
         for _ in range(int(o["updates_per_batch"])):
-            nll, listwise = winner_losses(self.actor, self.buffer.sample())
-            loss = nll + float(o["rank_coef"]) * listwise
+            nll, listwise = winner_losses(self.actor, self.buffer.sample(), o["listwise"])
+            loss = float(o["nll_coef"]) * nll + float(o["rank_coef"]) * listwise
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self.actor.parameters(), float(self.cfg.optim.max_grad_norm))
