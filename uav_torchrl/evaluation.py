@@ -208,8 +208,9 @@ def evaluate_policy(
     policy from ``load_policy``: a DQN, the navigator, the team navigator); it must accept a batch
     of one scenario. It runs under
     ``ExplorationType.DETERMINISTIC`` and ``torch.no_grad``; if it has ``set_seed(seed)`` that
-    is called before each episode, and ``bind_env(env)`` once with the env it flies. Each seed gets its own environment ``UAVNavigationEnv(config,
-    num_envs=1, seed=seed)``, so a seed's scenario is the same however many seeds are evaluated.
+    is called before each episode, and ``bind_env(env)`` once with the env it flies. Each seed gets
+    its own environment ``UAVNavigationEnv(config, num_envs=1, seed=seed)``, so a seed's scenario is
+    the same however many seeds are evaluated.
 
     Returns ``{"seeds": [...], "per_seed": {metric: [value per seed]}, "mean": {metric: mean},
     "summary": {metric: {mean, std, half_width, ci_low, ci_high, n}}}``; the metrics are METRICS:

@@ -82,16 +82,13 @@ def milp_targets(start_m: torch.Tensor, graph, config, generator: torch.Generato
                  link_weight: torch.Tensor | None) -> torch.Tensor:
     """The MILP planner's target zones [B, K] long for starts [B, K, 2], one plan per scenario on
     its own plan's graph (``graph`` stacked and bound, or a fixed plan's)."""
-    from uav_torchrl.baselines.milp import plan_targets
+    from uav_torchrl.baselines.milp import plan_scenario
 
     zones = []
     for b in range(start_m.shape[0]):
-        own = graph.plan_graph(int(graph.plan[b])) if graph.stacked else graph
-        own = own.to("cpu")
-        start = start_m[b].cpu()
-        genes, _ = evolve_targets(start[None], own, config, generator)
-        warm = own.centres_m[own.zone_index(genes[0])]
-        targets, _ = plan_targets(start, own, config, time_limit_s=time_limit_s, warm_start=warm, link_weight=link_weight)
+        own = (graph.plan_graph(int(graph.plan[b])) if graph.stacked else graph).to("cpu")
+        targets, _ = plan_scenario(start_m[b].cpu(), own, config, generator, time_limit_s=time_limit_s,
+                                   link_weight=link_weight)
         zones.append(own.zone_index(targets))
     return torch.stack(zones).to(start_m.device)
 

@@ -268,6 +268,18 @@ def plan_targets(
                               "plan_time_s": time.perf_counter() - begin}
 
 
+def plan_scenario(start_m: torch.Tensor, graph: ZoneGraph, config: UAVEnvConfig, generator: torch.Generator,
+                  ga_warm_start: bool = True, **options) -> tuple[torch.Tensor, dict]:
+    """``plan_targets`` for one scenario (starts [K, 2], its own plan's graph on the CPU), warm-started
+    by the breeder GA's placement (the evolutionary baseline's settings) unless ``ga_warm_start`` is
+    False: (targets [K, 2], details)."""
+    warm = None
+    if ga_warm_start:
+        genes, _ = evolve_targets(start_m[None], graph, config, generator)
+        warm = graph.centres_m[graph.zone_index(genes[0])]
+    return plan_targets(start_m, graph, config, warm_start=warm, **options)
+
+
 def navigate_to_points(position_m: torch.Tensor, target_m: torch.Tensor, graph: ZoneGraph, config: UAVEnvConfig):
     """Actions [B, K] towards target points [B, K, 2]: a wall-free shortest path to the target's zone
     (``common.navigate``), then, once the UAV is within one zone of it with the target in sight,
@@ -333,13 +345,9 @@ class MilpPolicy(BaselinePolicy):
             plan = torch.ones_like(plan)
         plans = td.get(PLAN_KEY).cpu() if self.graph.stacked else None
         for i in torch.nonzero(plan)[:, 0].tolist():
-            start = position_m[i].cpu()
             graph = self.cpu_graph if plans is None else self.cpu_graph.plan_graph(int(plans[i]))
-            warm = None
-            if self.warm_start:  # the breeder GA's placement (same settings as the evolutionary baseline)
-                genes, _ = evolve_targets(start[None], graph, self.config, self.generator)
-                warm = graph.centres_m[graph.zone_index(genes[0])]
-            targets, self.last_plan = plan_targets(start, graph, self.config, warm_start=warm, **self.options)
+            targets, self.last_plan = plan_scenario(position_m[i].cpu(), graph, self.config, self.generator,
+                                                    self.warm_start, **self.options)
             self.plans.append(self.last_plan)
             self.targets[i] = targets.to(self.targets.device)
         return navigate_to_points(position_m, self.targets, self.scenario_graph(td), self.config)
