@@ -32,7 +32,7 @@ def test_registered_and_bad_configs_fail_in_one_line():
     assert ALGORITHMS["self_improve"] == "uav_torchrl.algorithms.self_improve:SelfImprove"
     for override, match in (("loss.candidates=1", "at least 2"), ("loss.temperature=0", "temperature"),
                             ("loss.minibatch_size=0", "minibatch_size"), ("model.name=navigator", "model=team"),
-                            ("loss.listwise=sum", "listwise")):
+                            ("loss.listwise=sum", "listwise"), ("loss.nll_on=some", "nll_on")):
         with pytest.raises(ValueError, match=match):
             validate(_cfg(override))
 
@@ -73,6 +73,9 @@ def test_collect_plays_the_winners_and_learn_puts_a_winner_first(tmp_path):
     with torch.no_grad():  # over joint log-probabilities (sums over K = 16 UAVs) the softmax is sharper
         _, joint_list = winner_losses(actor, one, "joint")
     assert joint_list < after_list
+    one["winner"] = torch.zeros(1, dtype=torch.long)  # the greedy candidate won: nothing changed, nothing to learn
+    with torch.no_grad():
+        assert float(winner_losses(actor, one, nll_on="changed")[0]) == 0.0
     state = copy.deepcopy(learner.state())  # as a checkpoint holds it: not the live tensors
     trained = {k: v.clone() for k, v in actor.state_dict().items()}
     for p in actor.parameters():  # restore puts the saved network back

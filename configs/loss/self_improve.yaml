@@ -10,6 +10,7 @@ buffer_decisions: 320    # searched decisions kept (TorchRL replay buffer): 16 s
 minibatch_size: 8        # decisions per gradient step
 updates_per_batch: 8     # gradient steps per collected batch
 nll_coef: 1.0            # weight of the winner's negative log-probability (per UAV)
+nll_on: all              # its UAVs: all, or changed (only where the winner's goal is not the greedy candidate's)
 rank_coef: 1.0           # weight of the listwise term (the winner first among the candidates)
 listwise: per_uav        # its softmax over the candidates' log-probabilities per UAV (per_uav) or joint (joint: sharper)
 margin: 0.0              # the greedy candidate stays the target unless the best beats it by more (coverage score)

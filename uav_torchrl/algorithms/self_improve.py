@@ -35,22 +35,32 @@ from uav_torchrl.policies import team_policy
 from uav_torchrl.search import Rollouts, check_search, search_step
 
 LISTWISE = ("per_uav", "joint")
+NLL_ON = ("all", "changed")
 DIST_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask"),
              ("agents", "current_goal"), ("agents", "rank"), "team_window"]
 
 
-def winner_losses(actor, batch: TensorDict, listwise: str = "per_uav") -> tuple[torch.Tensor, torch.Tensor]:
-    """(the winner's negative joint log-probability per UAV, the listwise cross-entropy) of a minibatch
-    [N] holding the actor's inputs, "candidates" [N, M, K] and "winner" [N] long. The listwise
-    softmax is over the candidates' joint log-probabilities per UAV (``"per_uav"``: the sum / K) or
-    their sums (``"joint"``: the probability of the winner among the candidates under the decoding)."""
+def winner_losses(actor, batch: TensorDict, listwise: str = "per_uav", nll_on: str = "all") -> tuple[torch.Tensor, torch.Tensor]:
+    """(the winner's negative log-probability per UAV, the listwise cross-entropy) of a minibatch [N]
+    holding the actor's inputs, "candidates" [N, M, K] and "winner" [N] long. The NLL is over all
+    UAVs (``nll_on="all"``) or only those whose winning goal is not the greedy candidate's
+    (``"changed"``: no pull towards the decoder's own greedy choices). The listwise softmax is over
+    the candidates' joint log-probabilities per UAV (``"per_uav"``: the sum / K) or their sums
+    (``"joint"``: the probability of the winner among the candidates under the decoding)."""
     td = actor[0](batch.select(*DIST_KEYS).clone(False))
-    n, m, k = batch["candidates"].shape
+    candidates = batch["candidates"]
+    n, m, k = candidates.shape
     index = torch.arange(n, device=td.device).repeat_interleave(m)
     dist = actor[-1].get_dist(td[index])
-    joint = dist.log_prob(batch["candidates"].reshape(n * m, k)).sum(-1).reshape(n, m) / k  # [N, M]
+    per_uav = dist.log_prob(candidates.reshape(n * m, k)).reshape(n, m, k)
+    joint = per_uav.sum(-1) / k  # [N, M]
     winner = batch["winner"].long()
-    nll = -joint.gather(1, winner[:, None]).mean()
+    rows = torch.arange(n, device=td.device)
+    if nll_on == "changed":
+        changed = (candidates[rows, winner] != candidates[:, 0]).float()  # [N, K]
+        nll = -(per_uav[rows, winner] * changed).sum() / changed.sum().clamp_min(1.0)
+    else:
+        nll = -joint.gather(1, winner[:, None]).mean()
     listwise = torch.nn.functional.cross_entropy(joint * (k if listwise == "joint" else 1), winner)
     return nll, listwise
 
@@ -82,6 +92,8 @@ class SelfImprove(TeamLearner):
             non_negative(f"loss.{key}", o[key])
         if o.listwise not in LISTWISE:
             raise ValueError(f"loss.listwise={o.listwise!r}: must be one of {LISTWISE}")
+        if o.nll_on not in NLL_ON:
+            raise ValueError(f"loss.nll_on={o.nll_on!r}: must be one of {NLL_ON}")
 
     def __init__(self, cfg: DictConfig, run_dir: str) -> None:
         self.setup(cfg, run_dir)
@@ -133,7 +145,7 @@ class SelfImprove(TeamLearner):
         nlls, lists = [], []
         self.actor.train()
         for _ in range(int(o["updates_per_batch"])):
-            nll, listwise = winner_losses(self.actor, self.buffer.sample(), o["listwise"])
+            nll, listwise = winner_losses(self.actor, self.buffer.sample(), o["listwise"], o["nll_on"])
             loss = float(o["nll_coef"]) * nll + float(o["rank_coef"]) * listwise
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
