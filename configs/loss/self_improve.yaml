@@ -12,5 +12,6 @@ updates_per_batch: 8     # gradient steps per collected batch
 nll_coef: 1.0            # weight of the winner's negative log-probability (per UAV)
 nll_on: all              # its UAVs: all, or changed (only where the winner's goal is not the greedy candidate's)
 rank_coef: 1.0           # weight of the listwise term (the winner first among the candidates)
+anchor_coef: 0.0         # > 0: a trust region, the squared log-probability ratio of the candidates to the fresh decoder's
 listwise: per_uav        # its softmax over the candidates' log-probabilities per UAV (per_uav) or joint (joint: sharper)
 margin: 0.0              # the greedy candidate stays the target unless the best beats it by more (coverage score)

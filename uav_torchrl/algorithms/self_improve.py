@@ -40,22 +40,30 @@ DIST_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "trave
              ("agents", "current_goal"), ("agents", "rank"), "team_window"]
 
 
-def winner_losses(actor, batch: TensorDict, listwise: str = "per_uav", nll_on: str = "all") -> tuple[torch.Tensor, torch.Tensor]:
+def candidate_log_probs(actor, batch: TensorDict) -> torch.Tensor:
+    """[N, M, K]: each UAV's log-probability of its goal in each candidate of a minibatch [N] (the
+    actor's inputs and "candidates" [N, M, K]) under the decoding, one UAV after another."""
+    td = actor[0](batch.select(*DIST_KEYS).clone(False))
+    n, m, k = batch["candidates"].shape
+    index = torch.arange(n, device=td.device).repeat_interleave(m)
+    return actor[-1].get_dist(td[index]).log_prob(batch["candidates"].reshape(n * m, k)).reshape(n, m, k)
+
+
+def winner_losses(actor, batch: TensorDict, listwise: str = "per_uav", nll_on: str = "all",
+                  per_uav: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(the winner's negative log-probability per UAV, the listwise cross-entropy) of a minibatch [N]
     holding the actor's inputs, "candidates" [N, M, K] and "winner" [N] long. The NLL is over all
     UAVs (``nll_on="all"``) or only those whose winning goal is not the greedy candidate's
     (``"changed"``: no pull towards the decoder's own greedy choices). The listwise softmax is over
     the candidates' joint log-probabilities per UAV (``"per_uav"``: the sum / K) or their sums
-    (``"joint"``: the probability of the winner among the candidates under the decoding)."""
-    td = actor[0](batch.select(*DIST_KEYS).clone(False))
+    (``"joint"``: the probability of the winner among the candidates under the decoding).
+    ``per_uav``: ``candidate_log_probs(actor, batch)`` when already computed."""
     candidates = batch["candidates"]
     n, m, k = candidates.shape
-    index = torch.arange(n, device=td.device).repeat_interleave(m)
-    dist = actor[-1].get_dist(td[index])
-    per_uav = dist.log_prob(candidates.reshape(n * m, k)).reshape(n, m, k)
+    per_uav = candidate_log_probs(actor, batch) if per_uav is None else per_uav
     joint = per_uav.sum(-1) / k  # [N, M]
     winner = batch["winner"].long()
-    rows = torch.arange(n, device=td.device)
+    rows = torch.arange(n, device=per_uav.device)
     if nll_on == "changed":
         changed = (candidates[rows, winner] != candidates[:, 0]).float()  # [N, K]
         nll = -(per_uav[rows, winner] * changed).sum() / changed.sum().clamp_min(1.0)
@@ -88,7 +96,7 @@ class SelfImprove(TeamLearner):
             raise ValueError(f"loss.candidates={o.candidates}: self-improvement needs at least 2 candidates per decision")
         for key in ("buffer_decisions", "minibatch_size", "updates_per_batch"):
             positive_int(f"loss.{key}", o[key])
-        for key in ("nll_coef", "rank_coef", "margin"):  # margin: in coverage score
+        for key in ("nll_coef", "rank_coef", "anchor_coef", "margin"):  # margin: in coverage score
             non_negative(f"loss.{key}", o[key])
         if o.listwise not in LISTWISE:
             raise ValueError(f"loss.listwise={o.listwise!r}: must be one of {LISTWISE}")
@@ -99,6 +107,9 @@ class SelfImprove(TeamLearner):
         self.setup(cfg, run_dir)
         self.opts = OmegaConf.to_container(cfg.loss, resolve=True)
         self.actor = fresh_team_actor(self.settings, int(cfg.seed)).to(cfg.device)
+        # the trust region's reference: the decoder as it started (loss.anchor_coef > 0)
+        self.anchor = (fresh_team_actor(self.settings, int(cfg.seed)).to(cfg.device).eval().requires_grad_(False)
+                       if float(self.opts["anchor_coef"]) > 0 else None)
         self.weights = self.actor
         self.model_record = {**self.model_record, "init_seed": int(cfg.seed)}
         self.transform = self.env.transform
@@ -142,11 +153,19 @@ class SelfImprove(TeamLearner):
         """Extend the buffer with the batch's decisions, then updates_per_batch gradient steps."""
         self.buffer.extend(data)
         o = self.opts
-        nlls, lists = [], []
+        nlls, lists, anchors = [], [], []
         self.actor.train()
         for _ in range(int(o["updates_per_batch"])):
-            nll, listwise = winner_losses(self.actor, self.buffer.sample(), o["listwise"], o["nll_on"])
+            batch = self.buffer.sample()
+            per_uav = candidate_log_probs(self.actor, batch)
+            nll, listwise = winner_losses(self.actor, batch, o["listwise"], o["nll_on"], per_uav)
             loss = float(o["nll_coef"]) * nll + float(o["rank_coef"]) * listwise
+            if self.anchor is not None:  # the candidates' log-probabilities kept near the fresh decoder's
+                with torch.no_grad():
+                    reference = candidate_log_probs(self.anchor, batch)
+                anchor = (per_uav - reference).square().mean()
+                loss = loss + float(o["anchor_coef"]) * anchor
+                anchors.append(float(anchor.detach()))
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self.actor.parameters(), float(self.cfg.optim.max_grad_norm))
@@ -157,7 +176,8 @@ class SelfImprove(TeamLearner):
         if counters is not None:
             counters.updates += int(o["updates_per_batch"])
         scores = data["scores"]
-        return {"train/winner_nll": sum(nlls) / len(nlls), "train/listwise": sum(lists) / len(lists),
+        extra = {"train/anchor": sum(anchors) / len(anchors)} if anchors else {}
+        return {**extra, "train/winner_nll": sum(nlls) / len(nlls), "train/listwise": sum(lists) / len(lists),
                 "train/search_gain": float((scores.amax(-1) - scores[:, 0]).mean()),
                 "train/winner_is_greedy": float((data["winner"] == 0).float().mean()),
                 "train/episode_coverage_score": self._last_score}
