@@ -102,3 +102,31 @@ def test_the_runner_trains_it_and_its_checkpoint_has_fresh_weights(tmp_path):
     assert all(torch.equal(fresh[k], init[k]) for k in init)
     trained = ckpt["model"]
     assert any(not torch.equal(trained[k], init[k]) for k in init)  # the updates moved the weights
+
+
+def test_the_trust_region_starts_at_zero_and_holds_the_decoder_near_its_start(tmp_path):
+    """loss.anchor_coef: the reference is the fresh decoder, so the penalty is 0 before any update;
+    trained on one winner, a strong anchor keeps the candidates' log-probabilities nearer the start."""
+    from uav_torchrl.algorithms.self_improve import candidate_log_probs
+
+    learner = SelfImprove(_cfg("loss.temperature=1.0", "loss.anchor_coef=1.0"), str(tmp_path))
+    data, _ = learner.collect()
+    one = data[:1].clone()
+    one["winner"] = torch.ones(1, dtype=torch.long)
+    with torch.no_grad():
+        start = candidate_log_probs(learner.anchor, one)
+        assert torch.equal(candidate_log_probs(learner.actor, one), start)
+    drift = {}
+    for coef in (0.0, 10.0):
+        actor = copy.deepcopy(learner.actor)
+        opt = torch.optim.Adam(actor.parameters(), lr=3e-3)
+        for _ in range(20):
+            per_uav = candidate_log_probs(actor, one)
+            nll, _ = winner_losses(actor, one, per_uav=per_uav)
+            (nll + coef * (per_uav - start).square().mean()).backward()
+            opt.step()
+            opt.zero_grad()
+        with torch.no_grad():
+            drift[coef] = float((candidate_log_probs(actor, one) - start).square().mean())
+    assert drift[10.0] < 0.5 * drift[0.0]
+    learner.close()
