@@ -53,10 +53,9 @@ def main(argv=None) -> None:
     from tqdm import tqdm
 
     from uav_torchrl.envs import UAVEnvConfig, UAVNavigationEnv
-    from uav_torchrl.envs.streams import mix64
     from uav_torchrl.jsonio import dump_json
     from uav_torchrl.policies import load_policy
-    from uav_torchrl.search import candidates, roll_out
+    from uav_torchrl.search import candidates, score_candidates
 
     torch.set_num_threads(1)
     config = UAVEnvConfig.paper()
@@ -64,13 +63,8 @@ def main(argv=None) -> None:
 
     def score_all(policy, sub, td):
         goals = candidates(policy.goal_policy, sub, args.candidates, policy.temperature, policy._rng)  # [1, M, K]
-        index = torch.zeros(args.candidates, dtype=torch.long)
-        scores = []
-        for _ in range(args.draws):
-            key = mix64(torch.randint(0, 2**62, (1,), generator=policy._rng))
-            env, copy = policy.rollouts.copy_in(policy.tracker, td, index, key[index])
-            scores.append(roll_out(env, copy, goals[0], policy.goal_policy, policy.decision_every, "hold"))
-        scores = torch.stack(scores)  # [draws, M]
+        scores = torch.cat([score_candidates(policy.goal_policy, policy.rollouts, policy.tracker, td, goals, policy._rng,
+                                             policy.decision_every)[0] for _ in range(args.draws)])  # [draws, M]
         rows.append(scores)
         return goals[0, int(scores[0].argmax())][None]
 

@@ -131,7 +131,8 @@ def load_team_policy(ckpt: dict, env, path: str = "checkpoint", *, search: int =
 
 def team_policy(actor: ProbabilisticActor, config, settings: dict, device: str = "cpu", seed: int = 0) -> GoalPolicy:
     """The actor as a move policy of the plain env (evaluation, rendering, figures). For generated
-    halls, ``seed`` must be the first evaluation seed: evaluate_policy's env draws its pool from it."""
+    halls the goal grid is built on the pool of ``seed``, the first evaluation seed's (evaluate_policy's
+    env draws its pool from it); on another pool ``GoalPolicy.bind_env`` rebuilds it."""
     template = UAVNavigationEnv(config, num_envs=1, device=device, seed=seed)
     return GoalPolicy(actor, template, settings["decision_every"], settings["cell_stride"])
 

@@ -174,6 +174,21 @@ class Rollouts:
         return env, copy
 
 
+def score_candidates(actor, rollouts: Rollouts, tracker: TeamTracker, td, goals: torch.Tensor,
+                     generator: torch.Generator, decision_every: int, continuation: str = "hold",
+                     horizon: int | None = None, replans: int | None = None) -> tuple[torch.Tensor, int]:
+    """(rollout scores [B, M] of the candidates ``goals`` [B, M, K], the slots each rollout flew): every
+    candidate rolled out from the real scenarios' visible state (``td``: the env's slot; ``tracker``:
+    their records), each real scenario's candidates on one fresh random stream from ``generator``."""
+    b, m = goals.shape[:2]
+    index = torch.arange(b, device=goals.device).repeat_interleave(m)
+    key = mix64(torch.randint(0, 2**62, (b,), generator=generator)).to(goals.device)
+    env, copy = rollouts.copy_in(tracker, td, index, key[index])
+    start = float(copy.steps[0])
+    scores = roll_out(env, copy, goals.reshape(b * m, -1), actor, decision_every, continuation, horizon, replans)
+    return scores.reshape(b, m), int(float(copy.steps[0]) - start)
+
+
 def search_step(actor, rollouts: Rollouts, tracker: TeamTracker, sub, td, num_candidates: int, temperature: float,
                 generator: torch.Generator, decision_every: int, continuation: str = "hold",
                 horizon: int | None = None, replans: int | None = None) -> tuple[torch.Tensor, torch.Tensor, int]:
@@ -181,11 +196,7 @@ def search_step(actor, rollouts: Rollouts, tracker: TeamTracker, sub, td, num_ca
     slots each rollout flew). ``sub``: the actor's inputs; ``td``: the env's slot (positions,
     distances, plan); ``tracker``: the real scenarios' records. The candidates' draws, then one fresh
     random stream per real scenario, come from ``generator``."""
-    b, m = sub.batch_size[0], num_candidates
-    goals = candidates(actor, sub, m, temperature, generator)  # [B, M, K]
-    index = torch.arange(b, device=goals.device).repeat_interleave(m)
-    key = mix64(torch.randint(0, 2**62, (b,), generator=generator)).to(goals.device)
-    env, copy = rollouts.copy_in(tracker, td, index, key[index])
-    start = float(copy.steps[0])
-    scores = roll_out(env, copy, goals.reshape(b * m, -1), actor, decision_every, continuation, horizon, replans)
-    return goals, scores.reshape(b, m), int(float(copy.steps[0]) - start)
+    goals = candidates(actor, sub, num_candidates, temperature, generator)  # [B, M, K]
+    scores, slots = score_candidates(actor, rollouts, tracker, td, goals, generator, decision_every, continuation,
+                                     horizon, replans)
+    return goals, scores, slots

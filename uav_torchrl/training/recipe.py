@@ -27,11 +27,12 @@ from uav_torchrl.training.runner import train
 def run_training(cfg: DictConfig) -> dict:
     """Train cfg in Hydra's run folder (or resume=PATH's); exits 2 on a bad input, 143 / 130 on a signal."""
     run_dir = fresh = HydraConfig.get().runtime.output_dir
+    command_line = list(HydraConfig.get().overrides.task)
     try:
         if cfg.get("resume"):  # continue the same run in the checkpoint's folder, with its saved config
             run_dir = checkpoint_dir(cfg.resume)
-            cfg = resume_config(cfg, list(HydraConfig.get().overrides.task))
-        metrics = train(cfg, run_dir, command_line=list(HydraConfig.get().overrides.task))
+            cfg = resume_config(cfg, command_line)
+        metrics = train(cfg, run_dir, command_line=command_line)
     except input_errors() as exc:
         exit_on(exc)
     finally:  # on error, or when resume wrote into the checkpoint's folder, drop Hydra's folder (only .hydra/ in it)
