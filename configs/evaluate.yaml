@@ -23,7 +23,7 @@ upper_bound_options: {}   # e.g. {rounds: 3, link_draws: 4}
 flight_bound: true    # also compute flight_upper_bound(config), the LP bound (cached per config)
 flight_bound_options: {}  # e.g. {coarse_slots: 5, time_limit_s: 1800, cache_dir: outputs/cache/flight_bound}
 search: 1            # team navigator checkpoints: candidates per decision scored by rollouts (1 = the network alone)
-search_options: {temperature: 0.1, continuation: hold, replans: null, horizon: null}   # uav_torchrl/search.py; continuation=greedy: the network decides again in the rollouts (replans: how often, null = always)
+search_options: {temperature: 0.1, continuation: hold, replans: null, horizon: null, value: learned}   # uav_torchrl/search.py; continuation=greedy: the network decides again in the rollouts (replans: how often, null = always); horizon=h: rollouts stop after h decisions, then the value of the plan: learned (the checkpoint's, where it has one) or rate (the last decision's rate held)
 weights: trained     # team navigator checkpoints: trained | fresh (the same network with its initial weights)
 baseline_options: null    # per-baseline constructor options, e.g. {evolutionary: {generations: 120}, milp: {time_limit_s: 60}}
 

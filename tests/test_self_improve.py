@@ -130,3 +130,46 @@ def test_the_trust_region_starts_at_zero_and_holds_the_decoder_near_its_start(tm
             drift[coef] = float((candidate_log_probs(actor, one) - start).square().mean())
     assert drift[10.0] < 0.5 * drift[0.0]
     learner.close()
+
+
+def test_the_value_of_joint_plans_learns_from_the_rollouts_and_travels_in_the_checkpoint(tmp_path):
+    """loss.value_updates > 0 with the actor's coefficients 0: only the value trains; its fit lowers
+    its error on the samples it was fitted to; the checkpoint's plan value is what load_policy's search
+    uses at a horizon (value="rate": none)."""
+    from uav_torchrl.envs import UAVNavigationEnv
+    from uav_torchrl.policies import load_policy
+    from uav_torchrl.checkpoint import FORMAT, save_checkpoint
+
+    for override, match in (("loss.value_updates=2 loss.continuation=greedy", "hold"), ("loss.value_lr=0", "value_lr"),
+                            ("loss.value_horizon=0", "value_horizon")):
+        with pytest.raises(ValueError, match=match):
+            validate(_cfg(*override.split()))
+    learner = SelfImprove(_cfg("loss.value_updates=200", "loss.nll_coef=0", "loss.rank_coef=0", "loss.value_horizon=1",
+                               "loss.value_minibatch=64"), str(tmp_path))
+    actor_before = {k: v.clone() for k, v in learner.actor.state_dict().items()}
+    data, _ = learner.collect()
+    samples = torch.cat(learner._samples)
+    assert samples.batch_size[0] == 2 * 4 * (3 + 2 + 1)  # 2 scenarios x 4 candidates x the boundaries left
+
+    def error():
+        with torch.no_grad():
+            return float(((learner.value(samples["features"]) - samples["rate"]) * samples["features"][:, 0]).square().mean())
+
+    before = error()
+    metrics = learner.learn(data, None)
+    assert error() < 0.5 * before
+    assert {"train/value_rmse", "train/value_regret", "train/greedy_regret"} <= set(metrics)
+    assert "train/winner_nll" not in metrics  # the actor is not trained
+    assert all(torch.equal(learner.actor.state_dict()[k], v) for k, v in actor_before.items())
+    state = learner.state()
+    assert state["plan_value"]["hidden"] == 64
+    path = str(tmp_path / "value.pt")
+    save_checkpoint({"format": FORMAT, "model_cfg": learner.model_record, "env_config": {}, **state}, path)
+    env = UAVNavigationEnv(learner.env_config.replace(floorplan="paper_hall"), seed=0)
+    policy = load_policy(path, env, search=2, search_options={"horizon": 1})
+    x = torch.rand(5, 5)
+    assert torch.equal(policy.value(x), learner.value(x).detach())
+    assert load_policy(path, env, search=2, search_options={"value": "rate"}).value is None
+    with pytest.raises(ValueError, match="value="):
+        load_policy(path, env, search=2, search_options={"value": "oracle"})
+    learner.close()

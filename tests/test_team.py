@@ -279,3 +279,26 @@ def test_mappo_smoke_trains_evaluates_and_loads(tmp_path, tiny_team_config, plan
     policy = load_policy(str(tmp_path / "checkpoint.pt"), UAVNavigationEnv(small(num_uavs=3)))
     td = policy(UAVNavigationEnv(small(num_uavs=3), seed=0).reset())
     assert td["agents", "action"].shape == (1, 3)
+
+
+def test_mappo_starts_from_another_runs_network(tmp_path, tiny_team_config):
+    """warm_start.from_checkpoint: MAPPO's network before its first batch is that checkpoint's (e.g. a
+    self-improvement run's); a network of other settings is refused in one line."""
+    from uav_torchrl.algorithms.mappo import MAPPO
+    from uav_torchrl.checkpoint import FORMAT, save_checkpoint
+
+    cfg = tiny_team_config()
+    learner = MAPPO(cfg, str(tmp_path / "a"))
+    theirs = {k: v + 0.5 for k, v in learner.actor.state_dict().items()}
+    path = str(tmp_path / "theirs.pt")
+    save_checkpoint({"format": FORMAT, "model": theirs, "model_cfg": learner.model_record, "env_config": {}}, path)
+    learner = MAPPO(tiny_team_config(f"warm_start.from_checkpoint={path}"), str(tmp_path / "b"))
+    assert not torch.equal(learner.actor.state_dict()[next(iter(theirs))], next(iter(theirs.values())))
+    log = learner.begin(False)
+    assert log == {"warm_start": {"from_checkpoint": path}}
+    assert all(torch.equal(learner.actor.state_dict()[k], v) for k, v in theirs.items())
+    learner.close()
+    learner = MAPPO(tiny_team_config(f"warm_start.from_checkpoint={path}", "model.gain_init=5.0"), str(tmp_path / "c"))
+    with pytest.raises(ValueError, match="gain_init"):
+        learner.begin(False)
+    learner.close()

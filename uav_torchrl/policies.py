@@ -33,7 +33,7 @@ from uav_torchrl.envs.uav_env import fresh_episode
 from uav_torchrl.models.builders import make_actor, make_qnet, model_name, navigator_shapes
 from uav_torchrl.models.ec3 import make_ec3_actor
 from uav_torchrl.models.team import fresh_team_actor, make_team_actor, team_settings
-from uav_torchrl.search import Rollouts, check_search, search_step
+from uav_torchrl.search import PlanValue, Rollouts, check_search, search_step
 
 EC3_ALGORITHM = "drl_ec3"  # a DRL-EC3 checkpoint's "algorithm" entry
 # env fields the DRL-EC3 actor's shapes and meaning depend on (grid_size: the JSAC state has a score per zone)
@@ -106,7 +106,8 @@ def load_team_policy(ckpt: dict, env, path: str = "checkpoint", *, search: int =
     weights="fresh": the same network with the weights it was initialised with (``init_seed``), so
     the learning can be measured against its own decoder. search=M > 1: per-decision search over M
     candidates (``uav_torchrl.search.SearchPolicy``; search_options: temperature, continuation,
-    replans, horizon)."""
+    replans, horizon, value: "learned" (the checkpoint's plan value at the horizon, where it has one)
+    or "rate"))."""
     if env.config.action_mode != "discrete":
         raise ValueError(f"checkpoint {path!r} is a team navigator: it flies discrete moves; "
                          f"the env has action_mode={env.config.action_mode!r}")
@@ -124,9 +125,33 @@ def load_team_policy(ckpt: dict, env, path: str = "checkpoint", *, search: int =
             raise ValueError(f"checkpoint {path!r}: its weights do not fit this version's team network ({first})") from None
     actor.eval().requires_grad_(False)
     if search != 1:  # search_options only matter with search
+        options = dict(search_options or {})
+        value = plan_value(ckpt, path, options.pop("value", "learned"))
         return SearchPolicy(actor.to(env.device), env, settings["decision_every"], settings["cell_stride"],
-                            num_candidates=search, **(search_options or {}))
+                            num_candidates=search, value=None if value is None else value.to(env.device), **options)
     return GoalPolicy(actor.to(env.device), env, settings["decision_every"], settings["cell_stride"])
+
+
+VALUES = ("learned", "rate")
+
+
+def plan_value(ckpt: dict, path: str = "checkpoint", value: str = "learned") -> PlanValue | None:
+    """The checkpoint's value of joint plans (``search.PlanValue``, saved by ``loss=self_improve`` with
+    ``loss.value_updates > 0``) for rollouts cut at a horizon; None (the last decision's rate held)
+    for value="rate" or a checkpoint without one. Independent of ``weights``: it scores plans, it
+    does not make them."""
+    if value not in VALUES:
+        raise ValueError(f"search_options.value={value!r}: must be one of {VALUES}")
+    record = ckpt.get("plan_value")
+    if value == "rate" or record is None:
+        return None
+    module = PlanValue(record["hidden"])
+    try:
+        module.load_state_dict(record["state"])
+    except RuntimeError as exc:
+        raise ValueError(f"checkpoint {path!r}: its plan value does not fit this version's PlanValue "
+                         f"({str(exc).strip().splitlines()[-1].strip()})") from None
+    return module.eval().requires_grad_(False)
 
 
 def team_policy(actor: ProbabilisticActor, config, settings: dict, device: str = "cpu", seed: int = 0) -> GoalPolicy:
@@ -233,11 +258,12 @@ class SearchPolicy(GoalPolicy):
 
     def __init__(self, actor, env, decision_every: int = 10, cell_stride: int = 2, seed: int = 0, *,
                  num_candidates: int = 16, temperature: float = 0.1, continuation: str = "hold",
-                 horizon: int | None = None, replans: int | None = None) -> None:
+                 horizon: int | None = None, replans: int | None = None, value: PlanValue | None = None) -> None:
         check_search(num_candidates, temperature, continuation, horizon, replans)
         super().__init__(actor, env, decision_every, cell_stride, seed)
         self.num_candidates, self.temperature = int(num_candidates), float(temperature)
         self.continuation, self.horizon, self.replans = continuation, horizon, replans
+        self.value = value  # the plan value at the horizon (None: the last decision's rate held)
         self.rollouts = Rollouts(env.config, self.grid, env)
         self.last_scores: torch.Tensor | None = None  # [B, M] of the last decision (for inspection)
         self.last_candidates: torch.Tensor | None = None  # [B, M, K]
@@ -258,7 +284,7 @@ class SearchPolicy(GoalPolicy):
             raise ValueError("SearchPolicy: the scenarios of a batch must be at the same slot of their episodes")
         goals, scores, slots = search_step(self.goal_policy, self.rollouts, self.tracker, sub, td, m, self.temperature,
                                            self._rng, self.decision_every, self.continuation, self.horizon,
-                                           self.replans)
+                                           self.replans, self.value)
         self.counts["rollouts"] += b * m
         self.counts["rollout_slots"] += b * m * slots
         self.last_scores, self.last_candidates = scores, goals

@@ -15,3 +15,9 @@ rank_coef: 1.0           # weight of the listwise term (the winner first among t
 anchor_coef: 0.0         # > 0: a trust region, the squared log-probability ratio of the candidates to the fresh decoder's
 listwise: per_uav        # its softmax over the candidates' log-probabilities per UAV (per_uav) or joint (joint: sharper)
 margin: 0.0              # the greedy candidate stays the target unless the best beats it by more (coverage score)
+value_updates: 0         # > 0: gradient steps per batch on a value of joint plans (search.PlanValue) fitted to the rollouts' returns; 0: none
+value_lr: 0.001          # its Adam learning rate
+value_hidden: 64         # its hidden width
+value_minibatch: 512     # rollout samples (decision boundaries) per gradient step
+value_buffer_samples: 200000  # samples kept (TorchRL replay buffer; saved in checkpoints)
+value_horizon: 2         # decisions at which train/value_regret scores the candidates (the held-out check of the value)

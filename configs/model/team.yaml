@@ -23,6 +23,7 @@ model:
   credit: marginal         # each UAV's reward: its marginal coverage (difference reward), or team (the team's, shared)
 
 warm_start:                # imitate a planner's targets before PPO (algorithms/imitation.py)
+  from_checkpoint: null    # a team checkpoint (e.g. a loss=self_improve run's checkpoint.pt) whose network MAPPO starts from (before any imitation)
   planner: greedy          # greedy: each UAV in rank order takes the cell that raises the GA's fitness most; ga: the breeder GA's; milp: the MILP planner's
   milp_time_limit_s: 20.0  # planner=milp: planning time per labelled scenario (s)
   decisions: 0             # labelled decisions (0: no warm start; measured lower, docs/team.md): e.g. 1536 = the first 3 decisions of 512 planned episodes

@@ -63,6 +63,24 @@ def ppo_update(loss: ClipPPOLoss, optimizer, rb: ReplayBuffer, epochs: int, max_
     return {k: sum(v) / len(v) for k, v in terms.items()}
 
 
+def load_team_weights(actor, path: str, settings: dict) -> None:
+    """Load a team checkpoint's network into ``actor``; ValueError in one line when the file is not a
+    team checkpoint or its network's settings differ from ``settings``."""
+    from uav_torchrl.checkpoint import load_checkpoint
+    from uav_torchrl.models.team import team_settings
+
+    ckpt = load_checkpoint(path)
+    model_cfg = ckpt.get("model_cfg") or {}
+    if model_cfg.get("name") != "team":
+        raise ValueError(f"warm_start.from_checkpoint={path!r}: not a team navigator checkpoint")
+    theirs = team_settings(model_cfg)
+    differ = sorted(k for k in settings if theirs.get(k) != settings[k])
+    if differ:
+        raise ValueError(f"warm_start.from_checkpoint={path!r}: its model.{differ[0]}={theirs.get(differ[0])!r}, "
+                         f"this run's is {settings[differ[0]]!r}")
+    actor.load_state_dict(ckpt["model"])
+
+
 class MAPPO(TeamLearner):
     """MAPPO over goal actions (module docstring)."""
 
@@ -96,10 +114,16 @@ class MAPPO(TeamLearner):
         self.title = f"team navigator (MAPPO, goal actions), K={self.env_config.num_uavs}"
 
     def begin(self, progress: bool) -> dict[str, Any]:
-        """warm_start.decisions > 0: imitate a planner's targets (imitation.py) before PPO; returns its log."""
+        """warm_start.from_checkpoint: start from that team checkpoint's network; warm_start.decisions > 0:
+        imitate a planner's targets (imitation.py) before PPO. Returns their log."""
         w = self.cfg.get("warm_start") or {}
+        log = {}
+        if w.get("from_checkpoint"):
+            load_team_weights(self.actor, str(w.from_checkpoint), self.settings)
+            self.collector.update_policy_weights_()
+            log["from_checkpoint"] = str(w.from_checkpoint)
         if int(w.get("decisions", 0)) <= 0:
-            return {}
+            return {"warm_start": log} if log else {}
         from uav_torchrl.algorithms.imitation import imitate, imitation_data
 
         planner = str(w.get("planner", "greedy"))
@@ -109,7 +133,7 @@ class MAPPO(TeamLearner):
                               planner=planner, milp_time_limit_s=float(w.get("milp_time_limit_s", 20.0)))
         losses = imitate(self.actor, data, int(w.epochs), int(w.batch_size), float(w.lr), generator, progress=progress)
         self.collector.update_policy_weights_()
-        return {"warm_start": {"decisions": int(w.decisions), "planner": planner, "loss_per_epoch": losses,
+        return {"warm_start": {**log, "decisions": int(w.decisions), "planner": planner, "loss_per_epoch": losses,
                                "time_s": time.perf_counter() - started}}
 
     def learn(self, data, counters) -> dict[str, float]:

@@ -9,7 +9,14 @@ Rounds of (expert iteration; Pirnay & Grimm 2024, arXiv 2403.15180; Anthony et a
              joint log-probability under the decoding (its rank order), and a listwise term, the
              cross-entropy of the softmax over the candidates' joint log-probabilities (per UAV)
              against the winner. The next round searches with the improved network.
-A value of joint plans (to cut rollouts at a horizon) is not built yet: rollouts run to the end.
+    value:   with ``loss.value_updates > 0``, a value of joint plans (``search.PlanValue``: the
+             remaining coverage rate of held goals) fitted to the rollouts' returns, sampled at every
+             decision boundary of every rollout; the checkpoint saves it, and ``search_options.horizon``
+             at test time cuts the rollouts there and lets it score the rest. Before each batch's
+             fit, ``train/value_regret`` checks it on that batch's decisions (held out): the coverage
+             score the value's pick at ``loss.value_horizon`` loses to the full rollouts' best.
+Search in training always rolls out to the episode's end (``loss.horizon`` null); with all the
+actor's coefficients 0 only the value is trained.
 
 A ``TeamLearner`` (algorithms/team.py) that training/runner.py drives; the checkpoint records
 ``init_seed``, so ``load_policy(path, env, weights="fresh")`` rebuilds the untrained network. Resume
@@ -27,12 +34,12 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler
 
-from uav_torchrl.algorithms.base import check_section, config_schema, non_negative, positive_int
+from uav_torchrl.algorithms.base import check_section, config_schema, non_negative, positive_int, positive_number
 from uav_torchrl.algorithms.team import TEAM_KEYS, TeamLearner, make_team_optimizer
 from uav_torchrl.envs.goals import GOAL_KEY
 from uav_torchrl.models.team import fresh_team_actor
 from uav_torchrl.policies import team_policy
-from uav_torchrl.search import Rollouts, check_search, search_step
+from uav_torchrl.search import PlanValue, Rollouts, check_search, scores_at_boundary, search_step
 
 LISTWISE = ("per_uav", "joint")
 NLL_ON = ("all", "changed")
@@ -81,6 +88,23 @@ def pick_winner(scores: torch.Tensor, margin: float) -> torch.Tensor:
     return torch.where(gain > margin, best, torch.zeros_like(best))
 
 
+def horizon_regrets(scores: torch.Tensor, samples: list, boundary: int, value: PlanValue) -> torch.Tensor:
+    """[4]: the coverage score lost, against the best of the full rollouts' ``scores`` [B, M] (mean over
+    the B scenarios), by the candidate picked from rollouts cut at ``boundary`` and scored by the
+    value, by its hand-made interpolation (an untrained PlanValue), by the last decision's rate held;
+    and by the greedy candidate. NaN where no rollout reaches the boundary (the last decisions)."""
+    best = scores.amax(-1)
+    interpolation = PlanValue(value.hidden).to(scores.device)
+    rates = (value, interpolation, lambda f: f[:, 1])
+    out = []
+    for rate in rates:
+        cut = scores_at_boundary(samples, boundary, rate, tuple(scores.shape))
+        picked = None if cut is None else scores.gather(1, cut.argmax(-1, keepdim=True))[:, 0]
+        out.append(torch.tensor(float("nan")) if picked is None else (best - picked).mean().cpu())
+    out.append((best - scores[:, 0]).mean().cpu())
+    return torch.stack(out)
+
+
 class SelfImprove(TeamLearner):
     """The learner of the module docstring (model=team loss=self_improve)."""
 
@@ -94,8 +118,14 @@ class SelfImprove(TeamLearner):
         check_search(o.candidates, o.temperature, o.continuation, o.horizon, o.replans)
         if o.candidates < 2:
             raise ValueError(f"loss.candidates={o.candidates}: self-improvement needs at least 2 candidates per decision")
-        for key in ("buffer_decisions", "minibatch_size", "updates_per_batch"):
+        for key in ("buffer_decisions", "minibatch_size", "updates_per_batch", "value_hidden", "value_minibatch",
+                    "value_buffer_samples", "value_horizon"):
             positive_int(f"loss.{key}", o[key])
+        non_negative("loss.value_updates", o.value_updates)
+        positive_number("loss.value_lr", o.value_lr)
+        if o.value_updates > 0 and (o.continuation != "hold" or o.horizon is not None):
+            raise ValueError("loss.value_updates > 0: the value learns from rollouts to the end that hold the goals "
+                             "(loss.continuation=hold, loss.horizon=null)")
         for key in ("nll_coef", "rank_coef", "anchor_coef", "margin"):  # margin: in coverage score
             non_negative(f"loss.{key}", o[key])
         if o.listwise not in LISTWISE:
@@ -118,17 +148,30 @@ class SelfImprove(TeamLearner):
         self.buffer = ReplayBuffer(storage=LazyTensorStorage(int(self.opts["buffer_decisions"])), sampler=RandomSampler(),
                                    batch_size=int(self.opts["minibatch_size"]))
         self.optimizer = make_team_optimizer(cfg, self.actor.parameters())
+        self.train_actor = any(float(self.opts[k]) > 0 for k in ("nll_coef", "rank_coef", "anchor_coef"))
+        self.value = None
+        if int(self.opts["value_updates"]) > 0:  # the value of joint plans, its optimiser and its samples
+            self.value = PlanValue(int(self.opts["value_hidden"])).to(cfg.device)
+            self.value_optimizer = torch.optim.Adam(self.value.parameters(), lr=float(self.opts["value_lr"]))
+            self.value_buffer = ReplayBuffer(storage=LazyTensorStorage(int(self.opts["value_buffer_samples"])),
+                                             sampler=RandomSampler(), batch_size=int(self.opts["value_minibatch"]))
+        self._samples, self._regrets = [], []
         self.frames_per_batch = int(cfg.collector.num_envs) * self.env_config.episode_steps
         self.total_frames = int(cfg.collector.total_frames)
         self._rng = torch.Generator().manual_seed(int(cfg.seed) + 1)
         self.title = f"team navigator (self-improvement, search M={self.opts['candidates']}), K={self.env_config.num_uavs}"
 
     def search(self, td: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
-        """(candidates [B, M, K], scores [B, M]) of the decision env's current decision."""
+        """(candidates [B, M, K], scores [B, M]) of the decision env's current decision; with a value,
+        its samples go to ``self._samples`` and its held-out regrets to ``self._regrets``."""
         o = self.opts
+        samples = [] if self.value is not None else None
         goals, scores, _ = search_step(self.actor, self.rollouts, self.transform.tracker, td.select(*DIST_KEYS).clone(False),
                                        td, int(o["candidates"]), float(o["temperature"]), self._rng, self.every,
-                                       o["continuation"], o["horizon"], o["replans"])
+                                       o["continuation"], o["horizon"], o["replans"], samples=samples)
+        if samples:
+            self._samples.extend(samples)
+            self._regrets.append(horizon_regrets(scores, samples, int(o["value_horizon"]), self.value))
         return goals, scores
 
     @torch.no_grad()
@@ -149,13 +192,34 @@ class SelfImprove(TeamLearner):
         self._last_score = float(td["coverage_score"].mean())
         return torch.stack(records, 1).reshape(-1), self.frames_per_batch
 
+    def learn_value(self) -> dict[str, float]:
+        """Extend the value's buffer with the batch's rollout samples, then value_updates gradient steps
+        on the squared error of the predicted final score (rate error x the share of the episode left)."""
+        self.value_buffer.extend(torch.cat(self._samples))
+        regrets = torch.stack(self._regrets)  # [decisions, 4]: value, interpolation, rate held, greedy
+        self._samples, self._regrets = [], []
+        losses = []
+        for _ in range(int(self.opts["value_updates"])):
+            batch = self.value_buffer.sample()
+            features = batch["features"]
+            loss = ((self.value(features) - batch["rate"]) * features[:, 0]).square().mean()
+            self.value_optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.value_optimizer.step()
+            losses.append(float(loss.detach()))
+        mean = regrets.nanmean(0)
+        return {"train/value_rmse": (sum(losses) / len(losses)) ** 0.5, "train/value_regret": float(mean[0]),
+                "train/interpolation_regret": float(mean[1]), "train/rate_held_regret": float(mean[2]),
+                "train/greedy_regret": float(mean[3])}
+
     def learn(self, data: TensorDict, counters) -> dict[str, float]:
         """Extend the buffer with the batch's decisions, then updates_per_batch gradient steps."""
         self.buffer.extend(data)
         o = self.opts
         nlls, lists, anchors = [], [], []
+        value_metrics = self.learn_value() if self.value is not None else {}
         self.actor.train()
-        for _ in range(int(o["updates_per_batch"])):
+        for _ in range(int(o["updates_per_batch"]) if self.train_actor else 0):
             batch = self.buffer.sample()
             per_uav = candidate_log_probs(self.actor, batch)
             nll, listwise = winner_losses(self.actor, batch, o["listwise"], o["nll_on"], per_uav)
@@ -174,10 +238,12 @@ class SelfImprove(TeamLearner):
             lists.append(float(listwise.detach()))
         self.actor.eval()
         if counters is not None:
-            counters.updates += int(o["updates_per_batch"])
+            counters.updates += len(nlls) + int(o["value_updates"])
         scores = data["scores"]
         extra = {"train/anchor": sum(anchors) / len(anchors)} if anchors else {}
-        return {**extra, "train/winner_nll": sum(nlls) / len(nlls), "train/listwise": sum(lists) / len(lists),
+        if nlls:
+            extra.update({"train/winner_nll": sum(nlls) / len(nlls), "train/listwise": sum(lists) / len(lists)})
+        return {**extra, **value_metrics,
                 "train/search_gain": float((scores.amax(-1) - scores[:, 0]).mean()),
                 "train/winner_is_greedy": float((data["winner"] == 0).float().mean()),
                 "train/episode_coverage_score": self._last_score}
@@ -185,9 +251,14 @@ class SelfImprove(TeamLearner):
     def state(self) -> dict[str, Any]:
         """The network, the optimiser and the random streams (each batch starts from a reset: the
         env's and tracker's state beyond their streams is not needed)."""
-        return {"model": self.actor.state_dict(), "optimizer": self.optimizer.state_dict(),
-                "search_rng": self._rng.get_state(), "goal_rng": self.transform._rng.get_state(),
-                "env_rng": self.env.base_env._generator.get_state()}
+        state = {"model": self.actor.state_dict(), "optimizer": self.optimizer.state_dict(),
+                 "search_rng": self._rng.get_state(), "goal_rng": self.transform._rng.get_state(),
+                 "env_rng": self.env.base_env._generator.get_state()}
+        if self.value is not None:  # load_policy(..., search=M) reads "plan_value"
+            state["plan_value"] = {"hidden": self.value.hidden, "state": self.value.state_dict()}
+            state["value_optimizer"] = self.value_optimizer.state_dict()
+            state["value_buffer"] = self.value_buffer.state_dict()
+        return state
 
     def restore(self, ckpt: dict[str, Any]) -> None:
         self.actor.load_state_dict(ckpt["model"])
@@ -195,6 +266,10 @@ class SelfImprove(TeamLearner):
         self._rng.set_state(ckpt["search_rng"])
         self.transform._rng.set_state(ckpt["goal_rng"])
         self.env.base_env._generator.set_state(ckpt["env_rng"])
+        if self.value is not None:
+            self.value.load_state_dict(ckpt["plan_value"]["state"])
+            self.value_optimizer.load_state_dict(ckpt["value_optimizer"])
+            self.value_buffer.load_state_dict(ckpt["value_buffer"])
 
     def close(self) -> None:
         """Nothing to shut down: the decision env is stepped in this process."""
