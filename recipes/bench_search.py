@@ -10,7 +10,9 @@ rollouts per second, simulated rollout scenario-slots per second and each episod
     candidates=[16,64]   M values          threads=[1,2]     torch threads
     seeds=1              episodes per row (seeds seed_offset, seed_offset + 1, ...)
     seed_offset=100000   batch=4 (0: skip the batched rows)
-    continuation=hold    horizon=null      temperature=0.1   (search options, uav_torchrl/search.py)
+    continuation=hold    horizons=[null]   temperature=0.1   (search options, uav_torchrl/search.py;
+    value=learned        horizons=[null,2]: a row per horizon, rollouts to the end and cut at 2
+                         decisions then the checkpoint's plan value, or value=rate: the rate held)
     out=outputs/bench_search/bench_search.json
 """
 
@@ -42,17 +44,18 @@ def parse(argv):
     p.add_argument("--seed-offset", type=int, default=100000)
     p.add_argument("--batch", type=int, default=4)
     p.add_argument("--continuation", default="hold")
-    p.add_argument("--horizon", default=None)
+    p.add_argument("--horizons", nargs="+", default=["null"])
+    p.add_argument("--value", default="learned", choices=["learned", "rate"])
     p.add_argument("--temperature", type=float, default=0.1)
     p.add_argument("--out", default="outputs/bench_search/bench_search.json")
     args = p.parse_args(argv)
-    args.horizon = None if args.horizon in (None, "null", "None") else int(args.horizon)
+    args.horizons = [None if h in ("null", "None") else int(h) for h in args.horizons]
     if args.seeds < 1 or args.batch < 0 or min(args.candidates) < 1 or min(args.threads) < 1:
         fail("seeds, candidates and threads must be >= 1, batch >= 0")
     return args
 
 
-def run(args, m: int, threads: int, batch: int) -> dict:
+def run(args, m: int, threads: int, batch: int, horizon: int | None) -> dict:
     """One row: ``args.seeds`` episodes of B = batch scenarios (1: evaluate's way) with M candidates."""
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -62,7 +65,8 @@ def run(args, m: int, threads: int, batch: int) -> dict:
 
     torch.set_num_threads(threads)
     config = UAVEnvConfig.paper()
-    options = {"temperature": args.temperature, "continuation": args.continuation, "horizon": args.horizon}
+    options = {"temperature": args.temperature, "continuation": args.continuation, "horizon": horizon,
+               "value": args.value}
     scores, seconds, rollouts, slots = [], [], 0, 0
     for i in range(args.seeds):
         env = UAVNavigationEnv(config, num_envs=batch, seed=args.seed_offset + i)
@@ -78,7 +82,7 @@ def run(args, m: int, threads: int, batch: int) -> dict:
         counts = getattr(policy, "counts", {"rollouts": 0, "rollout_slots": 0})
         rollouts, slots = rollouts + counts["rollouts"], slots + counts["rollout_slots"]
     total = sum(seconds)
-    return {"candidates": m, "threads": threads, "batch": batch, "episodes": args.seeds * batch,
+    return {"candidates": m, "horizon": horizon, "threads": threads, "batch": batch, "episodes": args.seeds * batch,
             "seconds_per_episode": total / (args.seeds * batch), "seconds_per_batch": total / args.seeds,
             "rollouts_per_s": rollouts / total, "rollout_slots_per_s": slots / total,
             "coverage_score": scores, "mean_coverage_score": sum(scores) / len(scores)}
@@ -90,15 +94,15 @@ def main(argv=None) -> None:
 
     from uav_torchrl.jsonio import dump_json
 
-    rows_todo = [(m, t, 1) for m in args.candidates for t in args.threads]
+    rows_todo = [(m, t, 1, h) for m in args.candidates for h in args.horizons for t in args.threads]
     if args.batch > 1:
-        rows_todo += [(m, t, args.batch) for m in args.candidates for t in args.threads]
+        rows_todo += [(m, t, args.batch, h) for m in args.candidates for h in args.horizons for t in args.threads]
     rows = []
-    for m, t, b in tqdm(rows_todo, desc="bench_search", unit="row", file=sys.stderr):
-        rows.append(run(args, m, t, b))
-    print(f"{'M':>4} {'threads':>7} {'B':>3} {'s/episode':>10} {'rollouts/s':>11} {'slots/s':>9} {'coverage':>9}")
+    for m, t, b, h in tqdm(rows_todo, desc="bench_search", unit="row", file=sys.stderr):
+        rows.append(run(args, m, t, b, h))
+    print(f"{'M':>4} {'horizon':>7} {'threads':>7} {'B':>3} {'s/episode':>10} {'rollouts/s':>11} {'slots/s':>9} {'coverage':>9}")
     for r in rows:
-        print(f"{r['candidates']:>4} {r['threads']:>7} {r['batch']:>3} {r['seconds_per_episode']:>10.1f} "
+        print(f"{r['candidates']:>4} {str(r['horizon']):>7} {r['threads']:>7} {r['batch']:>3} {r['seconds_per_episode']:>10.1f} "
               f"{r['rollouts_per_s']:>11.1f} {r['rollout_slots_per_s']:>9.0f} {r['mean_coverage_score']:>9.4f}")
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     machine = {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),

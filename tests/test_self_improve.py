@@ -10,7 +10,7 @@ from hydra import compose, initialize_config_dir
 from pathlib import Path
 
 from uav_torchrl.algorithms import ALGORITHMS
-from uav_torchrl.algorithms.self_improve import SelfImprove, winner_losses
+from uav_torchrl.algorithms.self_improve import SelfImprove, value_loss, winner_losses
 
 validate = SelfImprove.validate
 
@@ -145,15 +145,17 @@ def test_the_value_of_joint_plans_learns_from_the_rollouts_and_travels_in_the_ch
         with pytest.raises(ValueError, match=match):
             validate(_cfg(*override.split()))
     learner = SelfImprove(_cfg("loss.value_updates=200", "loss.nll_coef=0", "loss.rank_coef=0", "loss.value_horizon=1",
-                               "loss.value_minibatch=64"), str(tmp_path))
+                               "loss.value_minibatch=8"), str(tmp_path))
     actor_before = {k: v.clone() for k, v in learner.actor.state_dict().items()}
     data, _ = learner.collect()
     samples = torch.cat(learner._samples)
     assert samples.batch_size[0] == 2 * 4 * (3 + 2 + 1)  # 2 scenarios x 4 candidates x the boundaries left
 
+    groups = torch.cat([s.reshape(-1, 4) for s in learner._samples])
+
     def error():
         with torch.no_grad():
-            return float(((learner.value(samples["features"]) - samples["rate"]) * samples["features"][:, 0]).square().mean())
+            return float(value_loss(learner.value, groups))
 
     before = error()
     metrics = learner.learn(data, None)
@@ -173,3 +175,18 @@ def test_the_value_of_joint_plans_learns_from_the_rollouts_and_travels_in_the_ch
     with pytest.raises(ValueError, match="value="):
         load_policy(path, env, search=2, search_options={"value": "oracle"})
     learner.close()
+
+
+def test_the_centred_value_loss_sees_only_differences_within_a_decision():
+    """An error common to a decision's candidates costs nothing centred; the squared loss counts it."""
+    from tensordict import TensorDict
+
+    from uav_torchrl.search import PlanValue
+
+    features = torch.tensor([[[0.5, 0.2, 0.4, 0.0, 0.0], [0.5, 0.2, 0.6, 0.0, 0.0]]])  # [1 group, 2 candidates]
+    value = PlanValue()  # predicts the rates at the goals: 0.4, 0.6
+    offset = TensorDict({"features": features, "rate": torch.tensor([[0.3, 0.5]])}, batch_size=[1, 2])
+    assert float(value_loss(value, offset, "centred")) == pytest.approx(0.0, abs=1e-12)
+    assert float(value_loss(value, offset, "squared")) == pytest.approx(0.05 ** 2)  # 0.1 x half the episode
+    swapped = TensorDict({"features": features, "rate": torch.tensor([[0.6, 0.4]])}, batch_size=[1, 2])
+    assert float(value_loss(value, swapped, "centred")) == pytest.approx(0.1 ** 2)  # errors -0.1 and +0.1 left

@@ -18,6 +18,7 @@ margin: 0.0              # the greedy candidate stays the target unless the best
 value_updates: 0         # > 0: gradient steps per batch on a value of joint plans (search.PlanValue) fitted to the rollouts' returns; 0: none
 value_lr: 0.001          # its Adam learning rate
 value_hidden: 64         # its hidden width
-value_minibatch: 512     # rollout samples (decision boundaries) per gradient step
-value_buffer_samples: 200000  # samples kept (TorchRL replay buffer; saved in checkpoints)
+value_minibatch: 32      # sample groups per gradient step (a group: one decision's M candidates at one decision boundary of their rollouts)
+value_buffer: 12000      # sample groups kept (TorchRL replay buffer; saved in checkpoints)
+value_loss: centred      # centred: only the differences between a decision's candidates count (what the search's argmax reads); squared: the plain squared error
 value_horizon: 2         # decisions at which train/value_regret scores the candidates (the held-out check of the value)

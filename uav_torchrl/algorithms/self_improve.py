@@ -15,13 +15,14 @@ Rounds of (expert iteration; Pirnay & Grimm 2024, arXiv 2403.15180; Anthony et a
              at test time cuts the rollouts there and lets it score the rest. Before each batch's
              fit, ``train/value_regret`` checks it on that batch's decisions (held out): the coverage
              score the value's pick at ``loss.value_horizon`` loses to the full rollouts' best.
-Search in training always rolls out to the episode's end (``loss.horizon`` null); with all the
-actor's coefficients 0 only the value is trained.
+The value learns from rollouts to the episode's end that hold the goals (``loss.horizon`` null,
+``loss.continuation`` hold); with all the actor's coefficients 0 only the value is trained.
 
 A ``TeamLearner`` (algorithms/team.py) that training/runner.py drives; the checkpoint records
 ``init_seed``, so ``load_policy(path, env, weights="fresh")`` rebuilds the untrained network. Resume
-restores the network, the optimiser and the env's and search's random states; the buffer is not
-saved (hundreds of MB at K = 32): a resumed run refills it.
+restores the network, the optimiser and the env's and search's random states, and the value with its
+optimiser and samples (a few MB); the decisions' buffer is not saved (hundreds of MB at K = 32): a
+resumed run refills it.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from uav_torchrl.policies import team_policy
 from uav_torchrl.search import PlanValue, Rollouts, check_search, scores_at_boundary, search_step
 
 LISTWISE = ("per_uav", "joint")
+VALUE_LOSSES = ("centred", "squared")
 NLL_ON = ("all", "changed")
 DIST_KEYS = ["team_map", "team_cells", ("agents", "team_obs"), ("agents", "travel"), ("agents", "goal_mask"),
              ("agents", "current_goal"), ("agents", "rank"), "team_window"]
@@ -88,6 +90,18 @@ def pick_winner(scores: torch.Tensor, margin: float) -> torch.Tensor:
     return torch.where(gain > margin, best, torch.zeros_like(best))
 
 
+def value_loss(value: PlanValue, groups: TensorDict, kind: str = "centred") -> torch.Tensor:
+    """The plan value's loss on sample groups [G, M] (one decision's M candidates at one boundary):
+    the squared error of the predicted final score (the rate's error x the share of the episode
+    left); ``kind="centred"`` takes each group's mean error out first, so only the differences
+    between a decision's candidates count, the only thing the search's argmax reads."""
+    features = groups["features"]
+    error = (value(features) - groups["rate"]) * features[..., 0]
+    if kind == "centred":
+        error = error - error.mean(-1, keepdim=True)
+    return error.square().mean()
+
+
 def horizon_regrets(scores: torch.Tensor, samples: list, boundary: int, value: PlanValue) -> torch.Tensor:
     """[4]: the coverage score lost, against the best of the full rollouts' ``scores`` [B, M] (mean over
     the B scenarios), by the candidate picked from rollouts cut at ``boundary`` and scored by the
@@ -119,7 +133,7 @@ class SelfImprove(TeamLearner):
         if o.candidates < 2:
             raise ValueError(f"loss.candidates={o.candidates}: self-improvement needs at least 2 candidates per decision")
         for key in ("buffer_decisions", "minibatch_size", "updates_per_batch", "value_hidden", "value_minibatch",
-                    "value_buffer_samples", "value_horizon"):
+                    "value_buffer", "value_horizon"):
             positive_int(f"loss.{key}", o[key])
         non_negative("loss.value_updates", o.value_updates)
         positive_number("loss.value_lr", o.value_lr)
@@ -130,6 +144,8 @@ class SelfImprove(TeamLearner):
             non_negative(f"loss.{key}", o[key])
         if o.listwise not in LISTWISE:
             raise ValueError(f"loss.listwise={o.listwise!r}: must be one of {LISTWISE}")
+        if o.value_loss not in VALUE_LOSSES:
+            raise ValueError(f"loss.value_loss={o.value_loss!r}: must be one of {VALUE_LOSSES}")
         if o.nll_on not in NLL_ON:
             raise ValueError(f"loss.nll_on={o.nll_on!r}: must be one of {NLL_ON}")
 
@@ -153,7 +169,7 @@ class SelfImprove(TeamLearner):
         if int(self.opts["value_updates"]) > 0:  # the value of joint plans, its optimiser and its samples
             self.value = PlanValue(int(self.opts["value_hidden"])).to(cfg.device)
             self.value_optimizer = torch.optim.Adam(self.value.parameters(), lr=float(self.opts["value_lr"]))
-            self.value_buffer = ReplayBuffer(storage=LazyTensorStorage(int(self.opts["value_buffer_samples"])),
+            self.value_buffer = ReplayBuffer(storage=LazyTensorStorage(int(self.opts["value_buffer"])),
                                              sampler=RandomSampler(), batch_size=int(self.opts["value_minibatch"]))
         self._samples, self._regrets = [], []
         self.frames_per_batch = int(cfg.collector.num_envs) * self.env_config.episode_steps
@@ -193,16 +209,15 @@ class SelfImprove(TeamLearner):
         return torch.stack(records, 1).reshape(-1), self.frames_per_batch
 
     def learn_value(self) -> dict[str, float]:
-        """Extend the value's buffer with the batch's rollout samples, then value_updates gradient steps
-        on the squared error of the predicted final score (rate error x the share of the episode left)."""
-        self.value_buffer.extend(torch.cat(self._samples))
+        """Extend the value's buffer with the batch's rollout samples (groups: one decision's M candidates
+        at one boundary), then value_updates gradient steps on ``value_loss``."""
+        m = int(self.opts["candidates"])
+        self.value_buffer.extend(torch.cat([s.reshape(-1, m) for s in self._samples]))
         regrets = torch.stack(self._regrets)  # [decisions, 4]: value, interpolation, rate held, greedy
         self._samples, self._regrets = [], []
         losses = []
         for _ in range(int(self.opts["value_updates"])):
-            batch = self.value_buffer.sample()
-            features = batch["features"]
-            loss = ((self.value(features) - batch["rate"]) * features[:, 0]).square().mean()
+            loss = value_loss(self.value, self.value_buffer.sample(), self.opts["value_loss"])
             self.value_optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.value_optimizer.step()
