@@ -35,6 +35,10 @@ LEARNERS = {  # name: (config file, overrides at smoke size, frames per batch)
     # each batch one searched episode of the 2 scenarios (2 decisions each), the buffer one batch
     "self_improve": ("dqn_train", [*TEAM, "loss=self_improve", "loss.candidates=2", "loss.buffer_decisions=4",
                                    "loss.minibatch_size=2", "loss.updates_per_batch=2"], 40),
+    # the same with the value of joint plans trained beside the network (its samples are in the checkpoint)
+    "self_improve_value": ("dqn_train", [*TEAM, "loss=self_improve", "loss.candidates=2", "loss.buffer_decisions=4",
+                                         "loss.minibatch_size=2", "loss.updates_per_batch=2", "loss.value_updates=3",
+                                         "loss.value_minibatch=2", "loss.value_horizon=1"], 40),
     "drl_ec3": ("ddpg_ec3_train", ["logger=csv", "collector.num_envs=8", "collector.frames_per_batch=64",
                                    "collector.learning_starts=64", "optim.num_updates=2", "buffer.batch_size=32",
                                    "eval.every_frames=128", "checkpoint.every_frames=128", "eval.num_seeds=1",
@@ -42,7 +46,8 @@ LEARNERS = {  # name: (config file, overrides at smoke size, frames per batch)
 }
 WEIGHTS = {"dqn": ["model", "loss", "optimizer"], "mappo": ["model", "critic", "optimizer"],
            "goal_dqn": ["model", "loss", "optimizer"], "drl_ec3": ["actor", "critic", "loss", "actor_optimizer"],
-           "self_improve": ["model", "optimizer"]}
+           "self_improve": ["model", "optimizer"],
+           "self_improve_value": ["model", "optimizer", "plan_value", "value_optimizer", "value_buffer"]}
 
 
 def cfg_of(name: str, *overrides: str):

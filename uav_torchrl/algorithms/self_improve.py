@@ -272,7 +272,11 @@ class SelfImprove(TeamLearner):
         if self.value is not None:  # load_policy(..., search=M) reads "plan_value"
             state["plan_value"] = {"hidden": self.value.hidden, "state": self.value.state_dict()}
             state["value_optimizer"] = self.value_optimizer.state_dict()
-            state["value_buffer"] = self.value_buffer.state_dict()
+            state["value_buffer"] = None  # nothing collected yet
+            if len(self.value_buffer):
+                stored = self.value_buffer.storage[:len(self.value_buffer)]  # the groups held, in storage order
+                state["value_buffer"] = {"groups": stored.to_dict(), "shape": list(stored.batch_size),
+                                         "writer": self.value_buffer.writer.state_dict()}
         return state
 
     def restore(self, ckpt: dict[str, Any]) -> None:
@@ -284,7 +288,11 @@ class SelfImprove(TeamLearner):
         if self.value is not None:
             self.value.load_state_dict(ckpt["plan_value"]["state"])
             self.value_optimizer.load_state_dict(ckpt["value_optimizer"])
-            self.value_buffer.load_state_dict(ckpt["value_buffer"])
+            saved = ckpt["value_buffer"]
+            if saved is None:
+                return
+            self.value_buffer.extend(TensorDict(saved["groups"], batch_size=saved["shape"]))  # rows 0, 1, ... as saved
+            self.value_buffer.writer.load_state_dict(saved["writer"])  # then where the next batch writes
 
     def close(self) -> None:
         """Nothing to shut down: the decision env is stepped in this process."""
