@@ -12,6 +12,9 @@ still: null           # a PNG path: also the last slot with every UAV's whole tr
 seed: 100000          # the scenario's seed (100000.. are the held-out evaluation seeds)
 env:                  # UAVEnvConfig overrides on top of the checkpoint's env config (e.g. env.floorplan=maze)
   start: above_bs     # the paper preset's take-off
+search: 1             # team navigator checkpoints: candidates per decision scored by rollouts (1 = the network alone; uav_torchrl/search.py)
+search_options: {temperature: 0.1, continuation: hold, replans: null, horizon: null, value: learned}   # as recipes/evaluate.py's: search_options.horizon=2 search_options.continuation=greedy cuts the rollouts after 2 decisions (the checkpoint's value of the plan)
+weights: trained      # team navigator checkpoints: trained | fresh (the same network with its initial weights)
 every: 2              # draw every n-th slot
 fps: 15
 trail: 40             # slots of trajectory drawn behind each UAV

@@ -111,3 +111,23 @@ def test_horizon_regrets_by_hand():
     regrets = horizon_regrets(scores, [sample], 1, PlanValue())
     assert torch.allclose(regrets, torch.tensor([0.0, 0.0, 0.02, 0.03]))
     assert torch.isnan(horizon_regrets(scores, [sample], 2, PlanValue())[:3]).all()  # no rollout reached it
+
+
+def test_the_figures_and_render_fly_the_team_navigator_with_search(tmp_path):
+    """team.search / team.search_options of a figure recipe reach load_policy: its team policy is
+    the SearchPolicy with the checkpoint's plan value at the given horizon."""
+    from uav_torchrl.checkpoint import FORMAT, save_checkpoint
+    from uav_torchrl.figures.checkpoints import Learned, policy_for
+    from uav_torchrl.policies import SearchPolicy
+
+    value = PlanValue(8)
+    path = str(tmp_path / "team.pt")
+    save_checkpoint({"format": FORMAT, "model": fresh_team_actor(SETTINGS, 0).state_dict(),
+                     "model_cfg": {"name": "team", **SETTINGS, "init_seed": 0}, "env_config": {},
+                     "plan_value": {"hidden": 8, "state": value.state_dict()}}, path)
+    learned = Learned(["team"], CONFIG, None, None, None, None, "", [path], None,
+                      {"search": 3, "search_options": {"horizon": 2, "continuation": "greedy"}})
+    policy, _ = policy_for("team", CONFIG, {"index": 0, "eval_seeds": [1]}, learned)
+    assert isinstance(policy, SearchPolicy) and policy.num_candidates == 3 and policy.horizon == 2
+    x = torch.rand(4, 5)
+    assert torch.equal(policy.value(x), value(x).detach())

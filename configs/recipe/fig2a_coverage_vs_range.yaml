@@ -25,6 +25,8 @@ navigator:                # the learned navigator (recipes/dqn_train.py model=na
   overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
 team:                     # the team navigator (recipes/dqn_train.py model=team, MAPPO over goal actions), one run per seed
   overrides: []          # Hydra overrides of that training (default: its shipped budget; the selected policy is drawn)
+  search: 1             # candidates per decision scored by rollouts at test time (uav_torchrl/search.py; 1: the network alone)
+  search_options: {temperature: 0.1, continuation: hold, replans: null, horizon: null, value: learned}   # as recipes/evaluate.py's (team.search_options.horizon=2 team.search_options.continuation=greedy: rollouts cut after 2 decisions)
 drl_ec3:
   train: true            # train DRL-EC3 on this env when no checkpoint is given (cached)
   # the DQN's budget (250,000 frames), as a frame budget so that the run is reproducible from its

@@ -220,6 +220,7 @@ class Learned:
     drl_ec3_status: str
     team: list[str] | None = None    # the team navigator's selected policies (model=team)
     team_runs: list[str] | None = None
+    team_search: dict[str, Any] | None = None  # {"search": M, "search_options": {...}}: load_policy's
 
     def record(self) -> dict[str, Any]:
         """The checkpoints, for the figure's JSON."""
@@ -269,7 +270,10 @@ def learned_policies(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dic
     if ec3:
         policies.append("drl_ec3")
     log(f"DRL-EC3: {status}")
-    return Learned(policies, base, dqn, nav, nav_runs, ec3, status, team, team_runs)
+    team_cfg = cfg.get("team") or {}
+    search = {"search": int(team_cfg.get("search", 1)),
+              "search_options": OmegaConf.to_container(team_cfg.get("search_options") or OmegaConf.create({}), resolve=True)}
+    return Learned(policies, base, dqn, nav, nav_runs, ec3, status, team, team_runs, search)
 
 
 def policy_for(name: str, config: UAVEnvConfig, rep: Mapping[str, Any], learned: Learned,
@@ -284,7 +288,10 @@ def policy_for(name: str, config: UAVEnvConfig, rep: Mapping[str, Any], learned:
         econf = navigator_config(config, learned.navigator[i])
         return load_dqn(learned.navigator[i], econf), econf
     if name == "team":  # goals turned into moves inside the policy: it acts on the figure's env as it is
-        return load_dqn(learned.team[i], config), config
+        from uav_torchrl.policies import load_policy
+
+        search = learned.team_search or {}
+        return load_policy(learned.team[i], UAVNavigationEnv(config, num_envs=1, seed=0), **search), config
     if name == "drl_ec3":
         return load_ddpg(learned.drl_ec3[i], config), ec3_config(config, learned.drl_ec3[i])
     from uav_torchrl.baselines import make_baseline
