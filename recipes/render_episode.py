@@ -60,9 +60,8 @@ def render(cfg: DictConfig) -> str:
     overrides = {k: v for k, v in OmegaConf.to_container(cfg.env or {}, resolve=True).items() if v is not None}
     config = UAVEnvConfig(**ckpt["env_config"]).replace(**overrides)
     env = UAVNavigationEnv(config, num_envs=1, seed=int(cfg.seed))
-    search = {"search": int(cfg.search), "weights": str(cfg.weights),
-              "search_options": OmegaConf.to_container(cfg.search_options, resolve=True)} if cfg.search != 1 or cfg.weights != "trained" else {}
-    policy = load_policy(cfg.checkpoint, env, **search)
+    policy = load_policy(cfg.checkpoint, env, search=int(cfg.search), weights=str(cfg.weights),
+                         search_options=OmegaConf.to_container(cfg.search_options, resolve=True))
     episode = seeded_episode(policy, env, int(cfg.seed))
     positions = episode["positions_m"][:, 0].cpu()  # [T + 1, K, 2]
     coverage = episode["coverage_curve"][0].cpu()  # [T + 1]

@@ -125,11 +125,17 @@ def plan_features(env: UAVNavigationEnv, tracker: TeamTracker, graph, start_coun
                         arrival.amax(-1)], -1)
 
 
+def interpolated_rate(features: torch.Tensor) -> torch.Tensor:
+    """The hand-made remaining coverage rate [N] from ``plan_features`` [N, 5]: the last decision's
+    rate, turning into the rate at the goals as the UAVs arrive: goals - arrival_mean / 2 x (goals - rate)."""
+    rate, at_goals, arrival = features[..., 1], features[..., 2], features[..., 3]
+    return at_goals - 0.5 * arrival * (at_goals - rate)
+
+
 class PlanValue(nn.Module):
-    """The remaining coverage rate [N] of held goals from ``plan_features`` [N, 5]: a hand-made
-    interpolation (the last decision's rate, turning into the rate at the goals as the UAVs arrive:
-    goals - arrival_mean / 2 x (goals - rate)) plus a learned correction (an MLP whose last layer
-    starts at zero, so the untrained value is the interpolation)."""
+    """The remaining coverage rate [N] of held goals from ``plan_features`` [N, 5]:
+    ``interpolated_rate`` plus a learned correction (an MLP whose last layer starts at zero, so the
+    untrained value is the interpolation)."""
 
     def __init__(self, hidden: int = 64) -> None:
         super().__init__()
@@ -140,8 +146,7 @@ class PlanValue(nn.Module):
         nn.init.zeros_(self.net[-1].bias)
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
-        rate, at_goals, arrival = features[..., 1], features[..., 2], features[..., 3]
-        return at_goals - 0.5 * arrival * (at_goals - rate) + self.net(features)[..., 0]
+        return interpolated_rate(features) + self.net(features)[..., 0]
 
 
 def roll_out(env: UAVNavigationEnv, tracker: TeamTracker, goals: torch.Tensor, actor, decision_every: int,

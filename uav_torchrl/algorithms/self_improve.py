@@ -40,7 +40,7 @@ from uav_torchrl.algorithms.team import TEAM_KEYS, TeamLearner, make_team_optimi
 from uav_torchrl.envs.goals import GOAL_KEY
 from uav_torchrl.models.team import fresh_team_actor
 from uav_torchrl.policies import team_policy
-from uav_torchrl.search import PlanValue, Rollouts, check_search, scores_at_boundary, search_step
+from uav_torchrl.search import PlanValue, Rollouts, check_search, interpolated_rate, scores_at_boundary, search_step
 
 LISTWISE = ("per_uav", "joint")
 VALUE_LOSSES = ("centred", "squared")
@@ -105,11 +105,10 @@ def value_loss(value: PlanValue, groups: TensorDict, kind: str = "centred") -> t
 def horizon_regrets(scores: torch.Tensor, samples: list, boundary: int, value: PlanValue) -> torch.Tensor:
     """[4]: the coverage score lost, against the best of the full rollouts' ``scores`` [B, M] (mean over
     the B scenarios), by the candidate picked from rollouts cut at ``boundary`` and scored by the
-    value, by its hand-made interpolation (an untrained PlanValue), by the last decision's rate held;
+    value, by its hand-made interpolation (``interpolated_rate``), by the last decision's rate held;
     and by the greedy candidate. NaN where no rollout reaches the boundary (the last decisions)."""
     best = scores.amax(-1)
-    interpolation = PlanValue(value.hidden).to(scores.device)
-    rates = (value, interpolation, lambda f: f[:, 1])
+    rates = (value, interpolated_rate, lambda f: f[:, 1])
     out = []
     for rate in rates:
         cut = scores_at_boundary(samples, boundary, rate, tuple(scores.shape))

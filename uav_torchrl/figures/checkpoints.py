@@ -167,10 +167,11 @@ def ec3_fields(base: UAVEnvConfig, env_cfg: Mapping[str, Any]) -> dict[str, Any]
     return {**{k: fields[k] for k in keep}, **{k: v for k, v in dict(env_cfg).items() if k in keep}}
 
 
-def load_dqn(checkpoint: str, config: UAVEnvConfig):
+def load_dqn(checkpoint: str, config: UAVEnvConfig, **options):
+    """``load_policy`` on a one-scenario env of ``config`` (options: a team navigator's search, weights)."""
     from uav_torchrl.policies import load_policy
 
-    return load_policy(checkpoint, UAVNavigationEnv(config, num_envs=1, seed=0))
+    return load_policy(checkpoint, UAVNavigationEnv(config, num_envs=1, seed=0), **options)
 
 
 def ec3_config(config: UAVEnvConfig, checkpoint: str) -> UAVEnvConfig:
@@ -271,9 +272,9 @@ def learned_policies(cfg: DictConfig, env_cfg: Mapping[str, Any], reps: list[dic
         policies.append("drl_ec3")
     log(f"DRL-EC3: {status}")
     team_cfg = cfg.get("team") or {}
-    search = {"search": int(team_cfg.get("search", 1)),
-              "search_options": OmegaConf.to_container(team_cfg.get("search_options") or OmegaConf.create({}), resolve=True)}
-    return Learned(policies, base, dqn, nav, nav_runs, ec3, status, team, team_runs, search)
+    search = {"search": int(team_cfg.get("search", 1)), "search_options": team_cfg.get("search_options")}
+    return Learned(policies, base, dqn, nav, nav_runs, ec3, status, team, team_runs,
+                   OmegaConf.to_container(OmegaConf.create(search), resolve=True))
 
 
 def policy_for(name: str, config: UAVEnvConfig, rep: Mapping[str, Any], learned: Learned,
@@ -288,10 +289,7 @@ def policy_for(name: str, config: UAVEnvConfig, rep: Mapping[str, Any], learned:
         econf = navigator_config(config, learned.navigator[i])
         return load_dqn(learned.navigator[i], econf), econf
     if name == "team":  # goals turned into moves inside the policy: it acts on the figure's env as it is
-        from uav_torchrl.policies import load_policy
-
-        search = learned.team_search or {}
-        return load_policy(learned.team[i], UAVNavigationEnv(config, num_envs=1, seed=0), **search), config
+        return load_dqn(learned.team[i], config, **(learned.team_search or {})), config
     if name == "drl_ec3":
         return load_ddpg(learned.drl_ec3[i], config), ec3_config(config, learned.drl_ec3[i])
     from uav_torchrl.baselines import make_baseline
